@@ -1,0 +1,15 @@
+"""Every name a package exports through ``__all__`` resolves."""
+
+import importlib
+
+import pytest
+
+PACKAGES = ["ditto_core", "ditto_core.camera", "ditto_core.errors", "ditto_core.recording",
+            "ditto_core.documents", "ditto_core.correspondence.base"]
+
+
+@pytest.mark.parametrize("name", PACKAGES)
+def test_all_names_resolve(name: str) -> None:
+    mod = importlib.import_module(name)
+    for attr in getattr(mod, "__all__", []):
+        assert hasattr(mod, attr), f"{name}.__all__ lists {attr!r} which does not exist"
