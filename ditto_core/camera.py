@@ -29,8 +29,9 @@ class Intrinsics:
     def __post_init__(self) -> None:
         vals = np.array([self.fx, self.fy, self.cx, self.cy], dtype=np.float64)
         if not np.all(np.isfinite(vals)):
-            raise InvalidRecording(f"intrinsics must be finite, got fx={self.fx} fy={self.fy} "
-                                   f"cx={self.cx} cy={self.cy}")
+            raise InvalidRecording(
+                f"intrinsics must be finite, got fx={self.fx} fy={self.fy} cx={self.cx} cy={self.cy}"
+            )
         if self.fx <= 0 or self.fy <= 0:
             raise InvalidRecording(f"focal lengths must be positive, got fx={self.fx} fy={self.fy}")
         if self.width <= 0 or self.height <= 0:
@@ -51,16 +52,21 @@ class Intrinsics:
 
     def scaled(self, sx: float, sy: float) -> Intrinsics:
         """Intrinsics of the image resized by factors (sx, sy)."""
-        return Intrinsics(self.fx * sx, self.fy * sy, (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5,
-                          round(self.width * sx), round(self.height * sy))
+        return Intrinsics(
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
+            round(self.width * sx),
+            round(self.height * sy),
+        )
 
     def cropped(self, x0: int, y0: int, width: int, height: int) -> Intrinsics:
         """Intrinsics of the crop whose top-left pixel is (x0, y0)."""
         return Intrinsics(self.fx, self.fy, self.cx - x0, self.cy - y0, int(width), int(height))
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
-                "width": self.width, "height": self.height}
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
 
 
 def valid_depth(depth: np.ndarray) -> np.ndarray:

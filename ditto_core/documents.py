@@ -100,8 +100,14 @@ class TrajDocument(BaseModel):
 
     def model_post_init(self, __context: object) -> None:
         T = len(self.frames)
-        for name, n in (("T_cam_object", T), ("motions", T - 1), ("inliers", T - 1), ("inlier_ratio", T - 1),
-                        ("rmse", T - 1), ("steps", T - 1)):
+        for name, n in (
+            ("T_cam_object", T),
+            ("motions", T - 1),
+            ("inliers", T - 1),
+            ("inlier_ratio", T - 1),
+            ("rmse", T - 1),
+            ("steps", T - 1),
+        ):
             if len(getattr(self, name)) != n:
                 raise ValueError(f"{name} must have {n} entries for {T} frames, got {len(getattr(self, name))}")
 

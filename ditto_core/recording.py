@@ -114,11 +114,14 @@ class Recording:
         if rgb.shape[0] != depth.shape[0]:
             raise InvalidRecording(f"{source}: {rgb.shape[0]} rgb frames but {depth.shape[0]} depth frames")
         if rgb.shape[1:3] != depth.shape[1:3]:
-            raise InvalidRecording(f"{source}: rgb is {rgb.shape[2]}x{rgb.shape[1]} but depth is "
-                                   f"{depth.shape[2]}x{depth.shape[1]}")
+            raise InvalidRecording(
+                f"{source}: rgb is {rgb.shape[2]}x{rgb.shape[1]} but depth is {depth.shape[2]}x{depth.shape[1]}"
+            )
         if (intrinsics.width, intrinsics.height) != (rgb.shape[2], rgb.shape[1]):
-            raise InvalidRecording(f"{source}: intrinsics are for {intrinsics.width}x{intrinsics.height} "
-                                   f"but images are {rgb.shape[2]}x{rgb.shape[1]}")
+            raise InvalidRecording(
+                f"{source}: intrinsics are for {intrinsics.width}x{intrinsics.height} "
+                f"but images are {rgb.shape[2]}x{rgb.shape[1]}"
+            )
         if rgb.dtype != np.uint8:
             raise InvalidRecording(f"{source}: rgb must be uint8, got {rgb.dtype}")
         depth = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
@@ -129,6 +132,13 @@ class Recording:
         def _mask(kind: MaskKind, i: int) -> np.ndarray | None:
             return mm.get(kind, {}).get(i)
 
-        return cls(intrinsics=intrinsics, num_frames=int(rgb.shape[0]), time_steps=time_steps or TimeSteps(),
-                   load_rgb=lambda i: rgb[i], load_depth=lambda i: depth[i], load_mask=_mask,
-                   source=source, layout=layout)
+        return cls(
+            intrinsics=intrinsics,
+            num_frames=int(rgb.shape[0]),
+            time_steps=time_steps or TimeSteps(),
+            load_rgb=lambda i: rgb[i],
+            load_depth=lambda i: depth[i],
+            load_mask=_mask,
+            source=source,
+            layout=layout,
+        )

@@ -4,8 +4,14 @@ import importlib
 
 import pytest
 
-PACKAGES = ["ditto_core", "ditto_core.camera", "ditto_core.errors", "ditto_core.recording",
-            "ditto_core.documents", "ditto_core.correspondence.base"]
+PACKAGES = [
+    "ditto_core",
+    "ditto_core.camera",
+    "ditto_core.errors",
+    "ditto_core.recording",
+    "ditto_core.documents",
+    "ditto_core.correspondence.base",
+]
 
 
 @pytest.mark.parametrize("name", PACKAGES)
