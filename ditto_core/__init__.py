@@ -2,7 +2,10 @@
 
 from ditto_core.camera import Intrinsics
 from ditto_core.errors import DittoError
+from ditto_core.io import load_recording
 from ditto_core.recording import MaskKind, Recording, TimeSteps
+from ditto_core.rigid import RigidFit, fit_rigid_ransac
 
 __all__ = ["DittoError", "Intrinsics", "MaskKind", "Recording", "TimeSteps"]
+__all__ += ["load_recording", "RigidFit", "fit_rigid_ransac"]
 __version__ = "0.1.0"

@@ -11,6 +11,9 @@ PACKAGES = [
     "ditto_core.recording",
     "ditto_core.documents",
     "ditto_core.correspondence.base",
+    "ditto_core.io",
+    "ditto_core.rigid",
+    "ditto_core.mixing",
 ]
 
 
