@@ -1,0 +1,118 @@
+"""What the viewer reads from a run: grasp poses, the joint trajectory and the robot base, and the
+Panda's meshes placed by Pinocchio forward kinematics (the ``example-robot-data`` URDF).
+
+The RUN document is written by the robot helper; these readers accept the field names it may use
+and return ``None`` when a run stores nothing of the kind, so the viewer shows what exists.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PandaModel", "poses", "first", "grasp_poses", "joint_plan"]
+
+
+def poses(value: Any) -> np.ndarray | None:
+    """A 4x4 nested list or a list of them -> (N, 4, 4) float64; None when absent or malformed."""
+    if value is None:
+        return None
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if a.ndim == 2 and a.shape == (4, 4):
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (4, 4) or len(a) == 0 or not np.all(np.isfinite(a)):
+        return None
+    return a
+
+
+def first(doc: Any, keys: Sequence[str]) -> Any:
+    """The value of the first of ``keys`` present (not None) in the dict ``doc``."""
+    if not isinstance(doc, dict):
+        return None
+    for k in keys:
+        if doc.get(k) is not None:
+            return doc[k]
+    return None
+
+
+def grasp_poses(run_doc: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(candidates (N, 4, 4) or None, chosen (4, 4) or None), camera frame of the live scene."""
+    grasp = run_doc.get("grasp")
+    cands = poses(first(run_doc, ("grasp_candidates", "candidates")))
+    if cands is None:
+        cands = poses(first(grasp, ("candidates", "grasp_candidates", "T_cam_candidates")))
+    chosen = poses(first(run_doc, ("chosen_grasp", "T_cam_grasp")))
+    if chosen is None:
+        chosen = poses(first(grasp, ("T_cam_grasp", "chosen", "pose")))
+    return cands, (chosen[0] if chosen is not None else None)
+
+
+def joint_plan(run_doc: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """(q (K, >=7) joint positions along the plan, T_cam_base (4, 4)) or None when not stored."""
+    plan = first(run_doc, ("joint_trajectory", "q_trajectory", "plan", "joint_positions", "qs"))
+    if isinstance(plan, dict):
+        plan = first(plan, ("q", "positions", "joints"))
+    T_cam_base = poses(first(run_doc, ("T_cam_base", "T_camera_base")))
+    if T_cam_base is None:
+        T_world_cam = poses(first(run_doc, ("T_world_cam", "T_base_cam")))
+        T_cam_base = np.linalg.inv(T_world_cam) if T_world_cam is not None else None
+    if plan is None or T_cam_base is None:
+        return None
+    try:
+        q = np.asarray(plan, dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if q.ndim != 2 or q.shape[1] < 7 or len(q) == 0 or not np.all(np.isfinite(q)):
+        return None
+    return q, T_cam_base[0]
+
+
+class PandaModel:
+    """The Panda's collision meshes (STL; the Collada visuals need pycollada) placed by Pinocchio FK.
+
+    Placements are in the robot base frame ``panda_link0``.
+    """
+
+    def __init__(self) -> None:
+        import pinocchio as pin
+        import trimesh
+
+        from ditto_core.robot.panda import panda_urdf_path
+
+        urdf = panda_urdf_path()
+        # package://example-robot-data/robots/panda_description/... resolves against .../share
+        pkg = urdf.parents[4]
+        self._pin = pin
+        models = pin.buildModelsFromUrdf(str(urdf), [str(pkg)], geometry_types=pin.GeometryType.COLLISION)
+        self.model, self.geom = models[0], models[1]
+        self.data = self.model.createData()
+        self.gdata = pin.GeometryData(self.geom)
+        self.meshes: list[tuple[str, Any]] = []
+        for g in self.geom.geometryObjects:
+            path = str(g.meshPath)
+            mesh: Any = None
+            if path.lower().endswith((".stl", ".obj")):
+                mesh = trimesh.load(path, force="mesh")
+                mesh.visual.face_colors = (235, 235, 240, 255)
+            self.meshes.append((g.name, mesh))
+
+    def placements(self, q: np.ndarray) -> list[tuple[str, Any, np.ndarray]]:
+        """(name, trimesh mesh, T_base_mesh (4, 4)) for every mesh at joint positions ``q`` (7 or 9)."""
+        pin = self._pin
+        full = pin.neutral(self.model)
+        n = min(len(q), self.model.nq)
+        full[:n] = q[:n]
+        if len(q) == 7 and self.model.nq >= 9:
+            full[7:9] = 0.04  # fingers open
+        pin.forwardKinematics(self.model, self.data, full)
+        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata)
+        return [
+            (name, mesh, np.asarray(M.homogeneous))
+            for (name, mesh), M in zip(self.meshes, self.gdata.oMg, strict=False)
+            if mesh is not None
+        ]

@@ -1,0 +1,234 @@
+// Live scene, warp and run-on-robot panel: upload a live RGB-D observation or generate a
+// simulated one, warp the current trajectory onto it, run the warp on the simulated Panda and
+// show the per-phase outcome, the metrics and the video.
+
+import { get, mediaUrl, post, upload } from "./api.js";
+import { busy, clearError, fmt, h, progressBar, showError } from "./dom.js";
+import { dropZone } from "./demos.js";
+import { followJob, showJob } from "./jobs.js";
+import { resultId } from "./trajectory.js";
+
+// The ten tasks of the paper (appendix, task list); the server's list wins when it has one.
+export const TASKS = [
+  "coke_tray",
+  "sponge_tray",
+  "tennisball",
+  "cleanup_box",
+  "paperroll",
+  "hanoi_ring",
+  "plug_charger",
+  "pour_cup",
+  "cabinet_open",
+  "drawer_open",
+];
+export const PHASES = ["warp", "grasp", "motion", "task"];
+
+const resolve = (job, fallback) =>
+  job.result_url && job.result_url.startsWith("/") ? job.result_url : `${fallback}/${resultId(job)}`;
+
+function phaseOk(p) {
+  if (p === true || p === false) return p;
+  if (p && typeof p === "object") return p.ok ?? p.success ?? p.passed ?? null;
+  return null;
+}
+function phaseText(p) {
+  if (p && typeof p === "object") return p.message ?? p.reason ?? p.detail ?? "";
+  return "";
+}
+
+export function robotPanel(ctx) {
+  const key = (k) => `ditto.demo.${ctx.demoId}.${k}`;
+  let live = null;
+  let warp = null;
+  let run = null;
+
+  const liveInfo = h("div", { class: "live-info", "data-testid": "live-info" });
+  const liveBar = progressBar("live-progress");
+  const taskSel = h("select", { "data-testid": "live-task" }, ...TASKS.map((t) => h("option", { value: t }, t)));
+  if (ctx.demo.task && TASKS.includes(ctx.demo.task)) taskSel.value = ctx.demo.task;
+  else if (ctx.demo.task) taskSel.prepend(h("option", { value: ctx.demo.task, selected: true }, ctx.demo.task));
+  const seed = h("input", { type: "number", value: "1", min: "0", step: "1", class: "seed", "data-testid": "live-seed", title: "scene seed" });
+  const simBtn = h("button", { type: "button", "data-testid": "live-simulate" }, "Generate simulated scene");
+
+  const warpBtn = h("button", { type: "button", class: "primary", "data-testid": "warp-button" }, "Warp");
+  const warpBar = progressBar("warp-progress");
+  const warpOut = h("div", { class: "warp-out", "data-testid": "warp-result" });
+  const runBtn = h("button", { type: "button", class: "primary", "data-testid": "run-button" }, "Run on robot");
+  const runBar = progressBar("run-progress");
+  const runOut = h("div", { class: "run-out" });
+
+  async function showLive(scene) {
+    live = scene;
+    ctx.store(key("live"), scene ? scene.id : null);
+    if (!scene) return liveInfo.replaceChildren();
+    const img = h("img", { class: "live-thumb", alt: `live scene ${scene.id}` });
+    liveInfo.replaceChildren(
+      img,
+      h(
+        "div",
+        {},
+        h("strong", {}, `Live scene ${scene.id}`),
+        h("br"),
+        h("span", { class: "muted" }, `${scene.name || ""} ${scene.source ? `· ${scene.source}` : ""} ${scene.task ? `· ${scene.task}` : ""}${scene.seed !== undefined && scene.seed !== null ? ` · seed ${scene.seed}` : ""}`),
+      ),
+    );
+    try {
+      img.src = await mediaUrl(scene.thumbnail_url || scene.rgb_url || `live/${scene.id}/thumbnail`);
+    } catch {
+      img.remove();
+    }
+    updateButtons();
+  }
+
+  function renderWarp(w) {
+    warp = w;
+    ctx.store(key("warp"), w ? w.id : null);
+    if (!w) return warpOut.replaceChildren();
+    const d = w.document || {};
+    const om = d.object_match || {};
+    const alpha = d.alpha || [];
+    warpOut.replaceChildren(
+      h(
+        "p",
+        {},
+        h("strong", {}, `Warp ${w.id}`),
+        ` · ${d.method || w.method || ""}${d.detect ? "+detect" : ""} · ${(d.frames || []).length} poses · mixing ${d.mixing || "–"}`,
+        om.inliers !== undefined ? ` · object match ${fmt(om.inliers, 0)}/${fmt(om.correspondences, 0)} inliers, RMSE ${fmt((om.rmse || 0) * 1000, 1)} mm` : "",
+        alpha.length ? ` · α ${fmt(alpha[0], 2)}→${fmt(alpha[alpha.length - 1], 2)}` : "",
+      ),
+      d.warnings && d.warnings.length ? h("ul", { class: "warnings" }, ...d.warnings.map((x) => h("li", {}, x))) : null,
+    );
+    updateButtons();
+  }
+
+  async function renderRun(r) {
+    run = r;
+    ctx.store(key("run"), r ? r.id : null);
+    if (!r) return runOut.replaceChildren();
+    const doc = r.document || {};
+    const phases = r.phases && Object.keys(r.phases).length ? r.phases : doc.phases || {};
+    const metrics = r.metrics && Object.keys(r.metrics).length ? r.metrics : doc.metrics || {};
+    const success = r.success ?? doc.success;
+    const video = h("video", { "data-testid": "run-video", controls: true, muted: true, loop: true, playsinline: true, preload: "auto" });
+    video.muted = true;
+    const rows = PHASES.map((name) => {
+      const p = phases[name];
+      const ok = phaseOk(p);
+      return h(
+        "tr",
+        { class: ok === true ? "ok" : ok === false ? "fail" : "", "data-phase": name },
+        h("td", {}, name),
+        h("td", {}, ok === true ? "✓ ok" : ok === false ? "✕ failed" : "– not reached"),
+        h("td", { class: "muted" }, phaseText(p)),
+      );
+    });
+    const metricRows = Object.entries(metrics).map(([k, v]) =>
+      h("tr", {}, h("td", {}, k), h("td", { class: "num" }, typeof v === "number" ? fmt(v, Math.abs(v) >= 100 ? 0 : 3) : String(v))),
+    );
+    runOut.replaceChildren(
+      h(
+        "div",
+        { class: `run-result ${success ? "success" : "failure"}`, "data-testid": "run-result", "data-success": success ? "true" : "false" },
+        h("p", { class: "run-verdict" }, h("strong", {}, `Run ${r.id}: ${success ? "task succeeded" : "task failed"}`)),
+        h("table", { class: "phases" }, h("thead", {}, h("tr", {}, h("th", {}, "phase"), h("th", {}, "outcome"), h("th", {}, ""))), h("tbody", {}, ...rows)),
+        metricRows.length ? h("table", { class: "metrics" }, h("tbody", {}, ...metricRows)) : null,
+      ),
+      video,
+    );
+    if (r.video_url) {
+      try {
+        video.src = await mediaUrl(r.video_url);
+        video.play().catch(() => {
+          /* autoplay can be refused; the controls stay */
+        });
+      } catch (err) {
+        showError(err);
+      }
+    } else {
+      video.replaceWith(h("p", { class: "muted" }, "This run stored no video."));
+    }
+  }
+
+  function updateButtons() {
+    warpBtn.disabled = !(ctx.getTrajectory() && live);
+    warpBtn.title = !ctx.getTrajectory() ? "Extract a trajectory first" : !live ? "Add a live scene first" : "";
+    runBtn.disabled = !warp;
+    runBtn.title = warp ? "" : "Warp first";
+  }
+
+  async function onLiveFile(file) {
+    clearError();
+    liveBar.hidden = false;
+    try {
+      const scene = await upload("live", file, {
+        onProgress: (f) => showJob(liveBar, { status: "running", progress: f, stage: f >= 1 ? "validating…" : `uploading ${file.name}` }),
+      });
+      showJob(liveBar, { status: "succeeded", progress: 1 });
+      await showLive(scene);
+    } catch (err) {
+      liveBar.hidden = true;
+      showError(err);
+    }
+  }
+
+  simBtn.addEventListener("click", () =>
+    busy(simBtn, async () => {
+      const res = await post("live/simulate", { task: taskSel.value, seed: Number(seed.value) || 0 });
+      // Either the scene itself (201) or a job (202) that makes it.
+      if (res && res.status && res.kind) {
+        const done = await followJob(res, (j) => showJob(liveBar, j));
+        await showLive(await get(resolve(done, "live")));
+      } else {
+        await showLive(res);
+      }
+    }),
+  );
+
+  warpBtn.addEventListener("click", () =>
+    busy(warpBtn, async () => {
+      const traj = ctx.getTrajectory();
+      const job = await post(`trajectories/${traj.id}/warp`, { live_id: live.id });
+      const done = await followJob(job, (j) => showJob(warpBar, j));
+      renderWarp(await get(resolve(done, "warps")));
+      renderRun(null);
+    }),
+  );
+
+  runBtn.addEventListener("click", () =>
+    busy(runBtn, async () => {
+      const job = await post("runs", { warp_id: warp.id });
+      const done = await followJob(job, (j) => showJob(runBar, j));
+      await renderRun(await get(resolve(done, "runs")));
+    }),
+  );
+
+  async function restore() {
+    updateButtons();
+    const ids = { live: ctx.store(key("live")), warp: ctx.store(key("warp")), run: ctx.store(key("run")) };
+    try {
+      if (ids.live) await showLive(await get(`live/${ids.live}`));
+      if (ids.warp) renderWarp(await get(`warps/${ids.warp}`));
+      if (ids.run) await renderRun(await get(`runs/${ids.run}`));
+    } catch {
+      /* a stored id that no longer exists: start fresh */
+    }
+    updateButtons();
+  }
+
+  const el = h(
+    "section",
+    { class: "card robot-card" },
+    h("h2", {}, "Live scene"),
+    dropZone("live-upload", ".zip,.npz,application/zip", "Drop a live RGB-D observation (.zip or .npz), or click", onLiveFile),
+    h("div", { class: "toolbar" }, h("span", {}, "or simulate:"), taskSel, h("label", {}, "seed ", seed), simBtn),
+    liveBar,
+    liveInfo,
+    h("h2", {}, "Warp and run"),
+    h("div", { class: "toolbar" }, warpBtn, runBtn),
+    warpBar,
+    warpOut,
+    runBar,
+    runOut,
+  );
+  return { el, restore, onTrajectory: updateButtons };
+}

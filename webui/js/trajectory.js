@@ -1,0 +1,124 @@
+// Extract panel: the Extract button, the job's live progress, then the trajectory: per-step
+// inliers and RMSE, the translation/rotation plot and warnings on weak steps.
+
+import { get, post } from "./api.js";
+import { busy, fmt, h, progressBar } from "./dom.js";
+import { followJob, showJob } from "./jobs.js";
+import { trajectoryPlot } from "./plot.js";
+
+export const METHODS = [
+  ["dis", "DIS optical flow (default)"],
+  ["xfeat", "XFeat"],
+  ["sift", "SIFT"],
+  ["xfeat-lighterglue", "XFeat + LighterGlue"],
+];
+
+/** The id at the end of a result_url such as /api/v1/trajectories/7. */
+export function resultId(job) {
+  if (job.result_id !== undefined && job.result_id !== null) return job.result_id;
+  const m = String(job.result_url || "").match(/(\d+)\/?$/);
+  return m ? Number(m[1]) : null;
+}
+
+export function extractPanel(ctx) {
+  const key = `ditto.demo.${ctx.demoId}.trajectory`;
+  let current = null;
+  const method = h("select", { "data-testid": "extract-method" }, ...METHODS.map(([v, t]) => h("option", { value: v }, t)));
+  const button = h("button", { type: "button", class: "primary", "data-testid": "extract-button" }, "Extract trajectory");
+  const bar = progressBar("job-progress");
+  const out = h("div", { class: "traj-out" });
+
+  function render(traj) {
+    const doc = traj.document;
+    const steps = doc.steps || [];
+    const weak = steps.map((s, t) => (s.weak ? t : -1)).filter((t) => t >= 0);
+    const warnings = [...(doc.warnings || [])];
+    for (const t of weak) {
+      const s = steps[t];
+      warnings.push(`weak step ${t} (frames ${doc.frames[t]}→${doc.frames[t + 1]}): ${s.inliers} inliers of ${s.correspondences}, RMSE ${fmt(s.rmse * 1000, 1)} mm`);
+    }
+    const meanIn = steps.length ? steps.reduce((a, s) => a + s.inliers, 0) / steps.length : 0;
+    const meanRmse = steps.length ? steps.reduce((a, s) => a + s.rmse, 0) / steps.length : 0;
+    const total = Object.values(doc.timings || {}).reduce((a, b) => a + Number(b || 0), 0);
+    const rows = steps.map((s, t) =>
+      h(
+        "tr",
+        { class: s.weak ? "weak" : "" , "data-testid": "traj-step"},
+        h("td", { class: "num" }, t),
+        h("td", {}, `${doc.frames[t]}→${doc.frames[t + 1]}`),
+        h("td", { class: "num" }, s.correspondences),
+        h("td", { class: "num" }, s.inliers),
+        h("td", { class: "num" }, fmt(s.inlier_ratio, 2)),
+        h("td", { class: "num" }, fmt(s.rmse * 1000, 2)),
+        h("td", {}, s.weak ? "weak" : ""),
+      ),
+    );
+    out.replaceChildren(
+      h(
+        "p",
+        { class: "traj-summary" },
+        h("strong", {}, `Trajectory ${traj.id}`),
+        ` · ${doc.method || traj.method} · ${doc.frames.length} sampled frames · mean ${fmt(meanIn, 0)} inliers · mean RMSE ${fmt(meanRmse * 1000, 2)} mm`,
+        total ? ` · ${fmt(total, 1)} s` : "",
+        doc.hand_in_object ? ` · hand at (${doc.hand_in_object.map((v) => fmt(v * 100, 1)).join(", ")}) cm in the object frame` : "",
+      ),
+      warnings.length
+        ? h("ul", { class: "warnings", "data-testid": "traj-warnings" }, ...warnings.map((w) => h("li", {}, w)))
+        : h("p", { class: "ok" }, "No weak steps."),
+      trajectoryPlot(doc),
+      h(
+        "details",
+        { class: "steps", open: steps.length <= 12 },
+        h("summary", {}, `Per-step inliers and RMSE (${steps.length} steps)`),
+        h(
+          "table",
+          { class: "steps-table" },
+          h("thead", {}, h("tr", {}, ...["step", "frames", "corr.", "inliers", "ratio", "RMSE mm", ""].map((x) => h("th", {}, x)))),
+          h("tbody", {}, ...rows),
+        ),
+      ),
+    );
+  }
+
+  function setTrajectory(traj) {
+    current = traj;
+    ctx.store(key, traj ? traj.id : null);
+    if (traj) render(traj);
+    else out.replaceChildren();
+    ctx.onTrajectory(traj);
+  }
+
+  button.addEventListener("click", () =>
+    busy(button, async () => {
+      const job = await post(`demos/${ctx.demoId}/extract`, { method: method.value });
+      const done = await followJob(job, (j) => showJob(bar, j));
+      const id = resultId(done);
+      setTrajectory(await get(done.result_url && done.result_url.startsWith("/") ? done.result_url : `trajectories/${id}`));
+    }),
+  );
+
+  async function restore() {
+    let id = null;
+    const fromDemo = ctx.demo.latest_trajectory_id ?? ctx.demo.trajectory_id;
+    if (fromDemo) id = fromDemo;
+    else if (Array.isArray(ctx.demo.trajectory_ids) && ctx.demo.trajectory_ids.length) id = ctx.demo.trajectory_ids.at(-1);
+    else id = ctx.store(key);
+    if (!id) return;
+    try {
+      setTrajectory(await get(`trajectories/${id}`));
+    } catch {
+      ctx.store(key, null);
+    }
+  }
+
+  const el = h(
+    "section",
+    { class: "card extract-card" },
+    h("h2", {}, "Trajectory"),
+    h("div", { class: "toolbar" }, method, button),
+    h("p", { class: "muted small" }, "Bad frames are skipped when sampling frames."),
+    bar,
+    out,
+  );
+  return { el, current: () => current, restore };
+}
