@@ -1,0 +1,85 @@
+"""Rebuilding core ``Recording`` objects from the database + blob store (what jobs hand to the core)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from ditto_core.camera import Intrinsics
+from ditto_core.recording import MaskKind, Recording, TimeSteps
+from server.errors import NotFound
+from server.services import media
+from storage.blobs import BlobStore
+from storage.models import Demo, Frame, LiveScene, Mask
+
+__all__ = ["demo_recording", "live_recording", "bad_frames"]
+
+
+def _intrinsics(obj: Demo | LiveScene) -> Intrinsics:
+    return Intrinsics(obj.fx, obj.fy, obj.cx, obj.cy, obj.width, obj.height)
+
+
+def demo_recording(session: Session, demo_id: int, *, blobs: BlobStore) -> Recording:
+    """The demo as a lazily loading :class:`Recording` (frames decoded from blobs on access)."""
+    demo = session.get(Demo, demo_id)
+    if demo is None:
+        raise NotFound(f"demo {demo_id} not found")
+    frames = list(
+        session.execute(
+            select(Frame.id, Frame.index, Frame.rgb_sha, Frame.depth_sha).where(Frame.demo_id == demo_id)
+        ).tuples()
+    )
+    frames.sort(key=lambda r: r[1])
+    by_id = {fid: idx for fid, idx, _, _ in frames}
+    rgb = {idx: r for _, idx, r, _ in frames}
+    depth = {idx: d for _, idx, _, d in frames}
+    masks: dict[tuple[MaskKind, int], str] = {}
+    for fid, kind, sha in session.execute(
+        select(Mask.frame_id, Mask.kind, Mask.sha)
+        .join(Frame, Mask.frame_id == Frame.id)
+        .where(Frame.demo_id == demo_id)
+    ).tuples():
+        masks[(MaskKind(kind), by_id[fid])] = sha
+    shape = (demo.height, demo.width)
+
+    @lru_cache(maxsize=64)
+    def load_rgb(i: int) -> np.ndarray:
+        return media.decode_rgb(blobs.read(rgb[i]))
+
+    @lru_cache(maxsize=64)
+    def load_depth(i: int) -> np.ndarray:
+        return media.decode_depth(blobs.read(depth[i]))
+
+    def load_mask(kind: MaskKind, i: int) -> np.ndarray | None:
+        sha = masks.get((MaskKind(kind), i))
+        return None if sha is None else media.decode_mask(blobs.read(sha), shape)
+
+    redirect = {int(k): int(v) for k, v in (demo.redirect or {}).items()}
+    return Recording(
+        intrinsics=_intrinsics(demo),
+        num_frames=len(frames),
+        time_steps=TimeSteps(t_start=demo.t_start, t_stop=demo.t_stop, redirect=redirect),
+        load_rgb=lambda i: load_rgb(i).copy(),
+        load_depth=lambda i: load_depth(i).copy(),
+        load_mask=load_mask,
+        source=f"demo {demo_id} ({demo.name})",
+        layout="studio",
+    )
+
+
+def live_recording(session: Session, live_id: int, *, blobs: BlobStore) -> Recording:
+    live = session.get(LiveScene, live_id)
+    if live is None:
+        raise NotFound(f"live scene {live_id} not found")
+    rgb = media.decode_rgb(blobs.read(live.rgb_sha))
+    depth = media.decode_depth(blobs.read(live.depth_sha))
+    return Recording.from_arrays(
+        rgb[None], depth[None], _intrinsics(live), source=f"live scene {live_id}", layout="studio"
+    )
+
+
+def bad_frames(session: Session, demo_id: int) -> list[int]:
+    return list(session.scalars(select(Frame.index).where(Frame.demo_id == demo_id, Frame.bad).order_by(Frame.index)))

@@ -1,0 +1,127 @@
+"""Trajectories, live scenes, warp results and runs: reading them and starting their jobs."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server import schemas
+from server.errors import NotFound
+from server.jobs.base import JobBackend
+from server.services.jobs import create_job
+from storage.models import Job, JobKind, LiveScene, Run, Trajectory, WarpResult
+
+__all__ = [
+    "get_trajectory",
+    "trajectory_public",
+    "trajectories_of",
+    "get_live",
+    "live_public",
+    "list_live",
+    "get_warp",
+    "warp_public",
+    "get_run",
+    "run_public",
+    "list_runs",
+    "start_warp",
+    "start_run",
+    "start_live_scene",
+]
+
+API = "/api/v1"
+
+
+def get_trajectory(session: Session, traj_id: int) -> Trajectory:
+    t = session.get(Trajectory, traj_id)
+    if t is None:
+        raise NotFound(f"trajectory {traj_id} not found")
+    return t
+
+
+def trajectory_public(t: Trajectory) -> schemas.TrajectoryPublic:
+    return schemas.TrajectoryPublic.model_validate(t)
+
+
+def trajectories_of(session: Session, demo_id: int) -> list[schemas.TrajectoryPublic]:
+    rows = session.scalars(select(Trajectory).where(Trajectory.demo_id == demo_id).order_by(Trajectory.id))
+    return [trajectory_public(t) for t in rows]
+
+
+def get_live(session: Session, live_id: int) -> LiveScene:
+    live = session.get(LiveScene, live_id)
+    if live is None:
+        raise NotFound(f"live scene {live_id} not found")
+    return live
+
+
+def live_public(live: LiveScene) -> schemas.LivePublic:
+    base = f"{API}/live/{live.id}"
+    return schemas.LivePublic(
+        id=live.id,
+        name=live.name,
+        source=live.source,  # type: ignore[arg-type]
+        task=live.task,
+        seed=live.seed,
+        intrinsics=schemas.IntrinsicsPublic(
+            fx=live.fx, fy=live.fy, cx=live.cx, cy=live.cy, width=live.width, height=live.height
+        ),
+        rgb_url=f"{base}/rgb",
+        depth_url=f"{base}/depth",
+        thumbnail_url=f"{base}/thumbnail",
+        created_at=live.created_at,
+    )
+
+
+def list_live(session: Session) -> list[schemas.LivePublic]:
+    return [live_public(x) for x in session.scalars(select(LiveScene).order_by(LiveScene.id))]
+
+
+def get_warp(session: Session, warp_id: int) -> WarpResult:
+    w = session.get(WarpResult, warp_id)
+    if w is None:
+        raise NotFound(f"warp result {warp_id} not found")
+    return w
+
+
+def warp_public(w: WarpResult) -> schemas.WarpPublic:
+    return schemas.WarpPublic.model_validate(w)
+
+
+def get_run(session: Session, run_id: int) -> Run:
+    r = session.get(Run, run_id)
+    if r is None:
+        raise NotFound(f"run {run_id} not found")
+    return r
+
+
+def run_public(r: Run) -> schemas.RunPublic:
+    return schemas.RunPublic(
+        id=r.id,
+        warp_id=r.warp_id,
+        success=r.success,
+        phases=dict(r.phases or {}),
+        metrics=dict(r.metrics or {}),
+        document=dict(r.document or {}),
+        video_url=f"{API}/runs/{r.id}/video" if r.video_sha else None,
+        created_at=r.created_at,
+    )
+
+
+def list_runs(session: Session) -> list[schemas.RunPublic]:
+    return [run_public(r) for r in session.scalars(select(Run).order_by(Run.id))]
+
+
+def start_warp(session: Session, traj_id: int, body: schemas.WarpRequest, *, backend: JobBackend) -> Job:
+    get_trajectory(session, traj_id)
+    get_live(session, body.live_id)
+    params = {"trajectory_id": traj_id, **body.model_dump(mode="json")}
+    return create_job(session, backend=backend, kind=JobKind.WARP, params=params)
+
+
+def start_run(session: Session, body: schemas.RunCreate, *, backend: JobBackend) -> Job:
+    get_warp(session, body.warp_id)
+    return create_job(session, backend=backend, kind=JobKind.RUN, params=body.model_dump(mode="json"))
+
+
+def start_live_scene(session: Session, body: schemas.LiveCreate, *, backend: JobBackend) -> Job:
+    return create_job(session, backend=backend, kind=JobKind.LIVE_SCENE, params=body.model_dump(mode="json"))

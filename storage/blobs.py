@@ -1,0 +1,160 @@
+"""Content-addressed blob store on the local filesystem.
+
+A blob is named by the sha256 hex digest of its bytes and lives at ``<root>/<ab>/<cd>/<digest>``.
+Writes go to a temporary file in ``<root>/.tmp`` first and are moved into place with an atomic
+``os.replace``, so a reader never sees a partial blob and a crash leaves at most a temp file (swept
+by :meth:`BlobStore.sweep_tmp`). Identical content is stored once.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+__all__ = ["BlobStore", "BlobNotFound", "ChecksumMismatch"]
+
+_SHA_RE = re.compile(r"^[0-9a-f]{64}$")
+_CHUNK = 1 << 20
+
+
+class BlobNotFound(KeyError):
+    """No blob with that digest."""
+
+
+class ChecksumMismatch(RuntimeError):
+    """A stored blob's content does not hash to its name (disk corruption)."""
+
+
+class BlobStore:
+    """Content-addressed files under ``root``; digests are lowercase sha256 hex strings."""
+
+    def __init__(self, root: str | Path, *, fsync: bool = True) -> None:
+        self.root = Path(root)
+        self.fsync = fsync
+        self.tmp_dir = self.root / ".tmp"
+        self.tmp_dir.mkdir(parents=True, exist_ok=True)
+
+    # -- naming ---------------------------------------------------------------------------------
+    def path(self, sha: str) -> Path:
+        """Path of blob ``sha`` (whether or not it exists). Rejects anything but a sha256 hex digest."""
+        if not isinstance(sha, str) or not _SHA_RE.match(sha):
+            raise ValueError(f"not a sha256 hex digest: {sha!r}")
+        return self.root / sha[:2] / sha[2:4] / sha
+
+    def exists(self, sha: str) -> bool:
+        return self.path(sha).is_file()
+
+    # -- writing --------------------------------------------------------------------------------
+    def _commit(self, tmp: Path, sha: str) -> tuple[str, bool]:
+        dest = self.path(sha)
+        if dest.is_file():
+            tmp.unlink(missing_ok=True)
+            return sha, False
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(tmp, dest)
+        return sha, True
+
+    def _tmp(self) -> tuple[int, Path]:
+        fd, name = tempfile.mkstemp(prefix="blob-", dir=self.tmp_dir)
+        return fd, Path(name)
+
+    def put_bytes(self, data: bytes) -> tuple[str, bool]:
+        """Store ``data``; returns ``(sha, created)`` (``created`` is False when it already existed)."""
+        sha = hashlib.sha256(data).hexdigest()
+        if self.path(sha).is_file():
+            return sha, False
+        fd, tmp = self._tmp()
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                if self.fsync:
+                    os.fsync(f.fileno())
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return self._commit(tmp, sha)
+
+    def put_stream(self, src: BinaryIO) -> tuple[str, bool]:
+        """Store everything read from ``src`` (streamed in 1 MiB chunks, hashed on the way)."""
+        h = hashlib.sha256()
+        fd, tmp = self._tmp()
+        try:
+            with os.fdopen(fd, "wb") as f:
+                while chunk := src.read(_CHUNK):
+                    h.update(chunk)
+                    f.write(chunk)
+                f.flush()
+                if self.fsync:
+                    os.fsync(f.fileno())
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return self._commit(tmp, h.hexdigest())
+
+    def put_file(self, path: str | Path) -> tuple[str, bool]:
+        """Store a copy of the file at ``path``."""
+        with open(path, "rb") as f:
+            return self.put_stream(f)
+
+    # -- reading --------------------------------------------------------------------------------
+    def read(self, sha: str) -> bytes:
+        try:
+            return self.path(sha).read_bytes()
+        except FileNotFoundError:
+            raise BlobNotFound(sha) from None
+
+    def open(self, sha: str) -> BinaryIO:
+        try:
+            return open(self.path(sha), "rb")
+        except FileNotFoundError:
+            raise BlobNotFound(sha) from None
+
+    def verify(self, sha: str) -> None:
+        """Re-hash blob ``sha``; raises :class:`ChecksumMismatch` when the content changed on disk."""
+        h = hashlib.sha256()
+        with self.open(sha) as f:
+            while chunk := f.read(_CHUNK):
+                h.update(chunk)
+        if h.hexdigest() != sha:
+            raise ChecksumMismatch(f"blob {sha} hashes to {h.hexdigest()}")
+
+    # -- deleting -------------------------------------------------------------------------------
+    def delete(self, sha: str) -> bool:
+        """Remove blob ``sha``; returns whether it existed. Empty fan-out directories are removed."""
+        p = self.path(sha)
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            return False
+        for d in (p.parent, p.parent.parent):
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        return True
+
+    def iter_shas(self) -> Iterator[str]:
+        """Every stored digest (for audits and tests)."""
+        for p in self.root.glob("??/??/*"):
+            if p.is_file() and _SHA_RE.match(p.name):
+                yield p.name
+
+    def sweep_tmp(self, older_than_s: float = 3600.0) -> int:
+        """Remove temp files left by crashed writers; returns how many were removed."""
+        now = time.time()
+        n = 0
+        for p in self.tmp_dir.iterdir():
+            try:
+                if now - p.stat().st_mtime > older_than_s:
+                    p.unlink()
+                    n += 1
+            except FileNotFoundError:
+                continue
+        return n

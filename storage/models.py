@@ -1,0 +1,256 @@
+"""ORM models of DITTO Studio (SQLAlchemy 2, typed ``Mapped`` columns).
+
+The database holds metadata and references; pixel data (RGB, depth, masks, thumbnails, videos)
+lives in the content-addressed blob store (:mod:`storage.blobs`) and is referenced by its
+sha256 hex digest. Documents produced by the core (TRAJ, WARPED, RUN) are stored unchanged as JSON.
+Types are portable (SQLite and PostgreSQL).
+"""
+
+from __future__ import annotations
+
+import enum
+from datetime import datetime, timezone
+from typing import Any
+
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint
+from sqlalchemy.engine import Dialect
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.types import TypeDecorator
+
+__all__ = [
+    "Base",
+    "Demo",
+    "Frame",
+    "Mask",
+    "MaskSource",
+    "Trajectory",
+    "LiveScene",
+    "LiveSource",
+    "WarpResult",
+    "Run",
+    "Job",
+    "JobStatus",
+    "JobKind",
+    "BLOB_COLUMNS",
+    "utcnow",
+]
+
+SHA = String(64)
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Timezone-aware UTC datetimes on every backend (SQLite drops the offset; we put it back)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is not None and value.tzinfo is not None:
+            value = value.astimezone(timezone.utc)
+            if dialect.name == "sqlite":
+                value = value.replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            value = value.replace(tzinfo=timezone.utc)
+        return value
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class MaskSource(str, enum.Enum):
+    """Where a mask came from."""
+
+    AUTO = "auto"  # automatic segmentation
+    PROMPT = "prompt"  # segmentation with user point/box prompts
+    IMPORTED = "imported"  # part of the uploaded episode
+    EDITED = "edited"  # uploaded by the user through PUT .../masks/{kind}
+
+
+class LiveSource(str, enum.Enum):
+    UPLOAD = "upload"
+    SIMULATED = "simulated"
+
+
+class JobStatus(str, enum.Enum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+    @property
+    def terminal(self) -> bool:
+        return self in (JobStatus.SUCCEEDED, JobStatus.FAILED, JobStatus.CANCELLED)
+
+
+class JobKind(str, enum.Enum):
+    SEGMENT = "segment"
+    EXTRACT = "extract"
+    WARP = "warp"
+    RUN = "run"
+    LIVE_SCENE = "live_scene"  # generate a simulated live scene
+    SAMPLE_DEMO = "sample_demo"  # render and import the bundled sample demonstration
+    SLEEP = "sleep"  # internal: a cancellable no-op used by tests and health checks
+
+
+class Demo(Base):
+    __tablename__ = "demos"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    task: Mapped[str | None] = mapped_column(String(100), default=None)
+    layout: Mapped[str] = mapped_column(String(32))
+    is_sample: Mapped[bool] = mapped_column(Boolean, default=False)
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    fx: Mapped[float] = mapped_column(Float)
+    fy: Mapped[float] = mapped_column(Float)
+    cx: Mapped[float] = mapped_column(Float)
+    cy: Mapped[float] = mapped_column(Float)
+    num_frames: Mapped[int] = mapped_column(Integer)
+    t_start: Mapped[int | None] = mapped_column(Integer, default=None)
+    t_stop: Mapped[int | None] = mapped_column(Integer, default=None)
+    redirect: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+    frames: Mapped[list[Frame]] = relationship(
+        back_populates="demo", cascade="all, delete-orphan", passive_deletes=True, order_by="Frame.index"
+    )
+    trajectories: Mapped[list[Trajectory]] = relationship(
+        back_populates="demo", cascade="all, delete-orphan", passive_deletes=True
+    )
+
+
+class Frame(Base):
+    __tablename__ = "frames"
+    __table_args__ = (UniqueConstraint("demo_id", "index", name="uq_frames_demo_index"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demos.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    rgb_sha: Mapped[str] = mapped_column(SHA)
+    depth_sha: Mapped[str] = mapped_column(SHA)
+    thumb_sha: Mapped[str] = mapped_column(SHA)
+    bad: Mapped[bool] = mapped_column(Boolean, default=False)
+
+    demo: Mapped[Demo] = relationship(back_populates="frames")
+    masks: Mapped[list[Mask]] = relationship(back_populates="frame", cascade="all, delete-orphan", passive_deletes=True)
+
+
+class Mask(Base):
+    __tablename__ = "masks"
+    __table_args__ = (UniqueConstraint("frame_id", "kind", name="uq_masks_frame_kind"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    frame_id: Mapped[int] = mapped_column(ForeignKey("frames.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(16))  # ditto_core.recording.MaskKind value
+    source: Mapped[str] = mapped_column(String(16))  # MaskSource value
+    sha: Mapped[str] = mapped_column(SHA)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
+
+    frame: Mapped[Frame] = relationship(back_populates="masks")
+
+
+class Trajectory(Base):
+    __tablename__ = "trajectories"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demos.id", ondelete="CASCADE"), index=True)
+    method: Mapped[str] = mapped_column(String(64))
+    config: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    document: Mapped[dict[str, Any]] = mapped_column(JSON)  # ditto_core.documents.TrajDocument
+    metrics: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+    demo: Mapped[Demo] = relationship(back_populates="trajectories")
+
+
+class LiveScene(Base):
+    __tablename__ = "live_scenes"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    source: Mapped[str] = mapped_column(String(16))  # LiveSource value
+    task: Mapped[str | None] = mapped_column(String(100), default=None)
+    seed: Mapped[int | None] = mapped_column(Integer, default=None)
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    fx: Mapped[float] = mapped_column(Float)
+    fy: Mapped[float] = mapped_column(Float)
+    cx: Mapped[float] = mapped_column(Float)
+    cy: Mapped[float] = mapped_column(Float)
+    num_frames: Mapped[int] = mapped_column(Integer)
+    rgb_sha: Mapped[str] = mapped_column(SHA)  # frame 0 (the observation used for warping)
+    depth_sha: Mapped[str] = mapped_column(SHA)
+    thumb_sha: Mapped[str] = mapped_column(SHA)
+    state: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)  # simulated scene description
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class WarpResult(Base):
+    __tablename__ = "warp_results"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trajectory_id: Mapped[int] = mapped_column(ForeignKey("trajectories.id", ondelete="CASCADE"), index=True)
+    live_id: Mapped[int] = mapped_column(ForeignKey("live_scenes.id", ondelete="CASCADE"), index=True)
+    method: Mapped[str] = mapped_column(String(64))
+    config: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    document: Mapped[dict[str, Any]] = mapped_column(JSON)  # ditto_core.documents.WarpedDocument
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class Run(Base):
+    __tablename__ = "runs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    warp_id: Mapped[int] = mapped_column(ForeignKey("warp_results.id", ondelete="CASCADE"), index=True)
+    success: Mapped[bool] = mapped_column(Boolean)
+    phases: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    metrics: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    document: Mapped[dict[str, Any]] = mapped_column(JSON)  # ditto_core.documents.RunDocument
+    video_sha: Mapped[str | None] = mapped_column(SHA, default=None)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+
+class Job(Base):
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_status_backend", "status", "backend"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    kind: Mapped[str] = mapped_column(String(32))  # JobKind value
+    status: Mapped[str] = mapped_column(String(16), default=JobStatus.QUEUED.value)  # JobStatus value
+    params: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    stage: Mapped[str] = mapped_column(String(200), default="queued")
+    error: Mapped[str | None] = mapped_column(Text, default=None)
+    result_type: Mapped[str | None] = mapped_column(String(32), default=None)
+    result_id: Mapped[int | None] = mapped_column(Integer, default=None)
+    backend: Mapped[str] = mapped_column(String(16), default="pool")
+    worker: Mapped[str | None] = mapped_column(String(200), default=None)  # "host:pid" of the runner
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), default=None)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), default=None)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow, onupdate=utcnow)
+
+
+# Every column that references a blob, for garbage collection of unreferenced blobs.
+BLOB_COLUMNS = (
+    Frame.rgb_sha,
+    Frame.depth_sha,
+    Frame.thumb_sha,
+    Mask.sha,
+    LiveScene.rgb_sha,
+    LiveScene.depth_sha,
+    LiveScene.thumb_sha,
+    Run.video_sha,
+)

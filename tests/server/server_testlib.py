@@ -1,0 +1,97 @@
+"""Helpers of the server tests: tiny episodes in every layout the core reads, built in ``tmp_path``."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+from fastapi.testclient import TestClient
+
+W, H, N = 32, 24, 4
+K = {"fx": 30.0, "fy": 30.0, "cx": 15.5, "cy": 11.5}
+
+
+def frames(n: int = N, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """rgb (n, H, W, 3) uint8, depth (n, H, W) float32 metres (mm-exact), object masks (n, H, W) bool."""
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 255, size=(n, H, W, 3), dtype=np.uint8)
+    depth = (rng.integers(400, 1200, size=(n, H, W)) / 1000.0).astype(np.float32)
+    masks = np.zeros((n, H, W), bool)
+    for i in range(n):
+        masks[i, 5 + i : 12 + i, 8:16] = True
+    return rgb, depth, masks
+
+
+def _png(path: Path, img: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+    assert cv2.imwrite(str(path), img)
+
+
+@dataclass
+class Episodes:
+    root: Path
+
+    def ditto(self, name: str = "ditto_ep", *, n: int = N, intrinsics: bool = True, depth_n: int | None = None) -> Path:
+        """DITTO dataset layout: rgb/%05d.png, depth/%05d.npy (H, W, 1) metres, intrinsics.yaml, time_steps.yaml."""
+        d = self.root / name
+        rgb, depth, _ = frames(n)
+        for i in range(n):
+            _png(d / "rgb" / f"{i:05d}.png", rgb[i])
+        (d / "depth").mkdir(parents=True, exist_ok=True)
+        for i in range(n if depth_n is None else depth_n):
+            np.save(d / "depth" / f"{i:05d}.npy", depth[i][..., None])
+        if intrinsics:
+            (d / "intrinsics.yaml").write_text("f_x: 30.0\nf_y: 30.0\nc_x: 15.5\nc_y: 11.5\n")
+        (d / "time_steps.yaml").write_text("t_start: 1\nt_stop: 2\n")
+        return d
+
+    def ours(self, name: str = "ours_ep") -> Path:
+        """Our masks/ layout (DITTO layout + masks/object/%05d.png)."""
+        d = self.ditto(name)
+        _, _, masks = frames()
+        for i in range(N):
+            _png(d / "masks" / "object" / f"{i:05d}.png", masks[i].astype(np.uint8) * 255)
+        return d
+
+    def generic(self, name: str = "generic_ep", *, depth_size: tuple[int, int] | None = None) -> Path:
+        """Generic layout: rgb/%05d.png, depth/%05d.png 16-bit mm, intrinsics.json."""
+        d = self.root / name
+        rgb, depth, _ = frames()
+        for i in range(N):
+            _png(d / "rgb" / f"{i:05d}.png", rgb[i])
+            mm = np.round(depth[i] * 1000).astype(np.uint16)
+            if depth_size is not None:
+                mm = cv2.resize(mm, depth_size, interpolation=cv2.INTER_NEAREST)
+            _png(d / "depth" / f"{i:05d}.png", mm)
+        (d / "intrinsics.json").write_text(json.dumps(K))
+        return d
+
+    def npz(self, name: str = "rec.npz", *, with_k: bool = True) -> Path:
+        rgb, depth, masks = frames()
+        arrays = {"rgb": rgb, "depth": depth, "mask_object": masks}
+        if with_k:
+            arrays["K"] = np.array([[K["fx"], 0, K["cx"]], [0, K["fy"], K["cy"]], [0, 0, 1.0]])
+        p = self.root / name
+        np.savez_compressed(p, **arrays)
+        return p
+
+    def zip(self, episode: Path, *, wrap: bool = True) -> bytes:
+        """A .zip of an episode directory (inside a top-level folder when ``wrap``)."""
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+            for p in sorted(episode.rglob("*")):
+                if p.is_file():
+                    arc = (Path(episode.name) / p.relative_to(episode)) if wrap else p.relative_to(episode)
+                    zf.write(p, arc.as_posix())
+        return buf.getvalue()
+
+
+def upload(client: TestClient, name: str, data: bytes, ctype: str = "application/zip", path: str = "/api/v1/demos"):
+    return client.post(path, files={"file": (name, data, ctype)})
