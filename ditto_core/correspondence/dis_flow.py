@@ -15,7 +15,8 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from ditto_core.correspondence._common import cap_count, check_inputs, check_positive, inside, to_gray
+from ditto_core.correspondence._common import check_inputs, check_positive, to_gray
+from ditto_core.correspondence._flow import flow_correspondences
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.errors import InvalidConfig
 
@@ -92,34 +93,16 @@ class DisFlow:
         """
         cfg = self.config
         mask = check_inputs(image_a, image_b, mask_a)
-        if cfg.stride > 1:
-            grid = np.zeros_like(mask)
-            grid[:: cfg.stride, :: cfg.stride] = True
-            mask = mask & grid
-        vs, us = np.nonzero(mask)
-        if len(us) == 0:
-            return Correspondences.empty()
-        h_a, w_a = image_a.shape[:2]
-        h_b, w_b = image_b.shape[:2]
-        gray_a = to_gray(image_a)
-        gray_b = to_gray(image_b)
-        scale = np.array([w_b / w_a, h_b / h_a])
-        if (h_a, w_a) != (h_b, w_b):
-            gray_b = cv2.resize(gray_b, (w_a, h_a), interpolation=cv2.INTER_AREA)
-        forward, backward = self.flow_pair(gray_a, gray_b)
+        return flow_correspondences(
+            image_a,
+            image_b,
+            mask,
+            self._flow_pair_rgb,
+            fb_threshold=cfg.fb_threshold,
+            stride=cfg.stride,
+            max_points=cfg.max_points,
+            seed=cfg.seed,
+        )
 
-        points_a = np.stack([us, vs], axis=1).astype(np.float64)
-        target = points_a + forward[vs, us].astype(np.float64)
-        # Sample the backward flow at the (sub-pixel) forward target, bilinearly.
-        map_u = target[:, 0].astype(np.float32).reshape(-1, 1)
-        map_v = target[:, 1].astype(np.float32).reshape(-1, 1)
-        back = cv2.remap(backward, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
-        fb_error = np.linalg.norm(target + back - points_a, axis=1)
-        keep = inside(target, (h_a, w_a)) & (fb_error < cfg.fb_threshold)
-        points_a, target, fb_error = points_a[keep], target[keep], fb_error[keep]
-        subset = cap_count(len(points_a), cfg.max_points, cfg.seed)
-        if subset is not None:
-            points_a, target, fb_error = points_a[subset], target[subset], fb_error[subset]
-        points_b = (target + 0.5) * scale - 0.5  # pixel centres of the resized b back to b's pixels
-        confidence = np.exp(-((fb_error / cfg.fb_threshold) ** 2))
-        return Correspondences(points_a, points_b, confidence)
+    def _flow_pair_rgb(self, image_a: np.ndarray, image_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.flow_pair(to_gray(image_a), to_gray(image_b))

@@ -1,0 +1,61 @@
+"""Correspondences from a dense flow pair with a forward-backward check (internal, shared by DIS and RAFT)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from ditto_core.correspondence._common import cap_count, inside
+from ditto_core.correspondence.base import Correspondences
+
+# (image_a, image_b) same-sized (H, W, 3) uint8 -> (forward a->b, backward b->a), each (H, W, 2) float32 pixels.
+FlowPair = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def flow_correspondences(
+    image_a: np.ndarray,
+    image_b: np.ndarray,
+    mask: np.ndarray,
+    flow_pair: FlowPair,
+    *,
+    fb_threshold: float,
+    stride: int,
+    max_points: int | None,
+    seed: int,
+) -> Correspondences:
+    """Correspondences of the pixels of ``mask`` (bool, image a's shape) that pass the forward-backward check.
+
+    Image b is resized to image a's size for the flow when their sizes differ, and the targets are mapped
+    back to image b's pixels. ``confidence = exp(-(fb_error / fb_threshold)^2)`` in [exp(-1), 1].
+    """
+    if stride > 1:
+        grid = np.zeros_like(mask)
+        grid[::stride, ::stride] = True
+        mask = mask & grid
+    vs, us = np.nonzero(mask)
+    if len(us) == 0:
+        return Correspondences.empty()
+    h_a, w_a = image_a.shape[:2]
+    h_b, w_b = image_b.shape[:2]
+    scale = np.array([w_b / w_a, h_b / h_a])
+    if (h_a, w_a) != (h_b, w_b):
+        image_b = cv2.resize(image_b, (w_a, h_a), interpolation=cv2.INTER_AREA)
+    forward, backward = flow_pair(image_a, image_b)
+
+    points_a = np.stack([us, vs], axis=1).astype(np.float64)
+    target = points_a + forward[vs, us].astype(np.float64)
+    # The backward flow read bilinearly at the (sub-pixel) forward target must lead back to the source pixel.
+    map_u = target[:, 0].astype(np.float32).reshape(-1, 1)
+    map_v = target[:, 1].astype(np.float32).reshape(-1, 1)
+    back = cv2.remap(backward, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+    fb_error = np.linalg.norm(target + back - points_a, axis=1)
+    keep = inside(target, (h_a, w_a)) & (fb_error < fb_threshold)
+    points_a, target, fb_error = points_a[keep], target[keep], fb_error[keep]
+    subset = cap_count(len(points_a), max_points, seed)
+    if subset is not None:
+        points_a, target, fb_error = points_a[subset], target[subset], fb_error[subset]
+    points_b = (target + 0.5) * scale - 0.5  # pixel centres of the resized b back to b's pixels
+    confidence = np.exp(-((fb_error / fb_threshold) ** 2))
+    return Correspondences(points_a, points_b, confidence)
