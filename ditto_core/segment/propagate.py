@@ -1,0 +1,287 @@
+"""Mask propagation along a demonstration: dense flow, a rigid fit per object, re-fit to depth.
+
+Each object candidate (a segment of the hand-free first frame) keeps its first-frame points as a
+model. Between frames t-1 and t the dense DIS flow of its visible pixels gives 3D correspondences
+(lifted with both depth maps), a RANSAC rigid fit moves the model, and the moved model rendered
+into frame t (a small z-buffer) predicts the object's silhouette and depth. The mask is then
+re-fitted to the depth image: predicted pixels whose measured depth agrees (visible), minus the
+hand, plus the depth-continuous pixels standing above the table next to them (surfaces the model
+had not seen). The paper tracks with RAFT (Sec. III-A); DIS plays that role on the CPU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ditto_core.camera import Intrinsics, lift_pixels, project_points, valid_depth
+
+__all__ = [
+    "PropagateConfig",
+    "DenseFlow",
+    "RigidStep",
+    "fit_rigid",
+    "render_points",
+    "visible_mask",
+    "grow_mask",
+    "track_step",
+]
+
+
+@dataclass(frozen=True)
+class PropagateConfig:
+    """Options of the tracking and the mask re-fit."""
+
+    flow_preset: str = "fast"  # DIS preset: ultrafast | fast | medium
+    fb_threshold: float = 1.5  # px, forward-backward consistency of the flow
+    max_points: int = 1000  # correspondences per object and step (random subset)
+    ransac_threshold: float = 0.006  # m, rigid-fit inlier distance
+    ransac_iterations: int = 64
+    static_flow: float = 0.15  # px: an object whose flow is this small (90th percentile) did not move
+    min_inliers: int = 25  # fewer: the object keeps its previous pose for this step
+    model_points: int = 20000  # at most this many model points per object
+    splat_close: int = 5  # px, closing kernel of the rendered silhouette
+    depth_tolerance: float = 0.02  # m (+ 0.02 m per m^2 of depth): measured vs rendered depth
+    grow_radius: int = 12  # px, how far the mask may grow beyond the rendered silhouette
+    grow_edge: float = 0.02  # m per m of depth, depth discontinuity that stops the growth
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RigidStep:
+    """One fitted step: ``T`` (4, 4) maps frame t-1 camera points of the object to frame t."""
+
+    T: np.ndarray
+    inliers: int
+    ok: bool
+
+
+class DenseFlow:
+    """Forward and backward dense flow of a frame pair, computed once and shared by all objects."""
+
+    def __init__(self, preset: str = "fast") -> None:
+        presets = {
+            "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
+            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
+        }
+        self._method: Any = None
+        try:  # helper "corr"'s DIS wrapper, when present, so both stages use the same flow
+            from ditto_core.correspondence import get_method
+
+            self._method = get_method("dis", preset=preset)
+        except Exception:  # noqa: BLE001 - optional module; the plain OpenCV call below is equivalent
+            self._method = None
+        self._preset = presets.get(preset, cv2.DISOPTICAL_FLOW_PRESET_FAST)
+
+    def __call__(self, rgb_a: np.ndarray, rgb_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(forward a->b, backward b->a) flows, each (H, W, 2) float32 pixels."""
+        ga = cv2.cvtColor(np.ascontiguousarray(rgb_a), cv2.COLOR_RGB2GRAY)
+        gb = cv2.cvtColor(np.ascontiguousarray(rgb_b), cv2.COLOR_RGB2GRAY)
+        if self._method is not None and hasattr(self._method, "flow_pair"):
+            fw, bw = self._method.flow_pair(ga, gb)
+            return fw, bw
+        dis = cv2.DISOpticalFlow.create(self._preset)
+        return dis.calc(ga, gb, None), dis.calc(gb, ga, None)  # type: ignore[call-overload]
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched least-squares rotation+translation (Arun 1987): a, b (B, N, 3) -> (B, 4, 4) with b ~ T a."""
+    ca, cb = a.mean(axis=1, keepdims=True), b.mean(axis=1, keepdims=True)
+    H = np.einsum("bni,bnj->bij", a - ca, b - cb)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.einsum("bij,bjk->bik", Vt.transpose(0, 2, 1), U.transpose(0, 2, 1))))
+    D = np.tile(np.eye(3), (a.shape[0], 1, 1))
+    D[:, 2, 2] = d
+    R = np.einsum("bij,bjk,bkl->bil", Vt.transpose(0, 2, 1), D, U.transpose(0, 2, 1))
+    t = cb[:, 0] - np.einsum("bij,bj->bi", R, ca[:, 0])
+    T = np.tile(np.eye(4), (a.shape[0], 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = t
+    return T
+
+
+def fit_rigid(
+    a: np.ndarray, b: np.ndarray, *, threshold: float, iterations: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """RANSAC rigid fit ``b ~ T a`` of (N, 3) point sets; returns (T (4, 4), inlier mask (N,)).
+
+    A fixed, small number of hypotheses evaluated in one batch: consecutive frames have few outliers
+    after the flow's forward-backward check, and this runs for every object on every frame (the
+    adaptive ``ditto_core.rigid.fit_rigid_ransac`` is the general-purpose one).
+    """
+    n = a.shape[0]
+    if n < 3:
+        return np.eye(4), np.zeros(n, dtype=bool)
+    idx = rng.integers(0, n, size=(iterations, 3))
+    T = _kabsch(a[idx], b[idx])
+    pred = np.matmul(a[None], T[:, :3, :3].transpose(0, 2, 1)) + T[:, None, :3, 3]
+    inl = np.linalg.norm(pred - b[None], axis=2) < threshold
+    best = int(np.argmax(inl.sum(axis=1)))
+    keep = inl[best]
+    if keep.sum() < 3:
+        return np.eye(4), keep
+    for _ in range(2):  # least-squares refit on the inliers, then re-select
+        Tb = _kabsch(a[keep][None], b[keep][None])[0]
+        res = np.linalg.norm(a @ Tb[:3, :3].T + Tb[:3, 3] - b, axis=1)
+        keep = res < threshold
+        if keep.sum() < 3:
+            break
+    return Tb, keep
+
+
+def track_step(
+    flow: tuple[np.ndarray, np.ndarray],
+    depth_a: np.ndarray,
+    depth_b: np.ndarray,
+    mask_a: np.ndarray,
+    K: Intrinsics,
+    cfg: PropagateConfig,
+    rng: np.random.Generator,
+) -> RigidStep:
+    """Rigid motion of the object visible in ``mask_a`` from frame a to frame b (flow + depth + RANSAC)."""
+    fw, bw = flow
+    vs, us = np.nonzero(mask_a & valid_depth(depth_a))
+    if us.size < cfg.min_inliers:
+        return RigidStep(np.eye(4), 0, False)
+    if us.size > cfg.max_points:
+        sel = rng.choice(us.size, cfg.max_points, replace=False)
+        vs, us = vs[sel], us[sel]
+    pa = np.stack([us, vs], axis=1).astype(np.float64)
+    pb = pa + fw[vs, us].astype(np.float64)
+    h, w = depth_a.shape
+    mu, mv = pb[:, 0].astype(np.float32).reshape(-1, 1), pb[:, 1].astype(np.float32).reshape(-1, 1)
+    back = cv2.remap(bw, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+    ok = np.linalg.norm(pb + back - pa, axis=1) < cfg.fb_threshold
+    ub, vb = np.round(pb[:, 0]).astype(int), np.round(pb[:, 1]).astype(int)
+    ok &= (ub >= 0) & (ub < w) & (vb >= 0) & (vb < h)
+    pa, pb, ub, vb, vs, us = pa[ok], pb[ok], ub[ok], vb[ok], vs[ok], us[ok]
+    if pa.shape[0] >= cfg.min_inliers and np.percentile(np.abs(pb - pa).max(axis=1), 90) < cfg.static_flow:
+        return RigidStep(np.eye(4), int(pa.shape[0]), True)  # at rest: skip the fit (and its noise)
+    za, zb = depth_a[vs, us], depth_b[vb, ub]
+    good = np.isfinite(zb) & (zb > 0)
+    if good.sum() < cfg.min_inliers:
+        return RigidStep(np.eye(4), int(good.sum()), False)
+    A = lift_pixels(pa[good], za[good], K)
+    B = lift_pixels(pb[good], zb[good], K)
+    T, inl = fit_rigid(A, B, threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
+    n_in = int(inl.sum())
+    if n_in < cfg.min_inliers:
+        return RigidStep(np.eye(4), n_in, False)
+    return RigidStep(T, n_in, True)
+
+
+def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Splat (N, 3) camera-frame points into the image.
+
+    Returns:
+        silhouette (H, W) bool (closed with a ``close`` px kernel) and z-buffer (H, W) float32 metres
+        (nearest point per pixel, holes inside the silhouette filled by a min filter; inf outside).
+    """
+    h, w = K.height, K.width
+    zbuf = np.full((h, w), np.inf, dtype=np.float32)
+    if points.shape[0] == 0:
+        return np.zeros((h, w), dtype=bool), zbuf
+    uv = project_points(points, K)
+    u, v = np.round(uv[:, 0]), np.round(uv[:, 1])
+    ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    ui, vi, z = u[ok].astype(np.int64), v[ok].astype(np.int64), points[ok, 2].astype(np.float32)
+    np.minimum.at(zbuf, (vi, ui), z)
+    hit = np.isfinite(zbuf)
+    k = np.ones((close, close), np.uint8)
+    sil = cv2.morphologyEx(hit.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool)
+    holes = sil & ~hit
+    if holes.any():
+        filled = cv2.erode(np.where(hit, zbuf, np.float32(1e6)), k)
+        zbuf = np.where(holes, filled, zbuf).astype(np.float32)
+        zbuf[zbuf >= 1e6] = np.inf
+    return sil, zbuf
+
+
+def visible_mask(
+    silhouette: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, exclude: np.ndarray | None, cfg: PropagateConfig
+) -> np.ndarray:
+    """Rendered pixels whose measured depth agrees with the rendered depth, minus ``exclude`` (the hand)."""
+    vd = valid_depth(depth)
+    with np.errstate(invalid="ignore"):
+        tol = cfg.depth_tolerance + 0.02 * np.nan_to_num(depth) ** 2
+        agree = vd & (np.abs(depth - zbuf) < tol)
+    m = silhouette & agree
+    if exclude is not None:
+        m &= ~exclude
+    return m
+
+
+def grow_mask(
+    seed: np.ndarray,
+    region: np.ndarray,
+    depth: np.ndarray,
+    cfg: PropagateConfig,
+) -> np.ndarray:
+    """Add to ``seed`` the pixels of ``region`` near it that are depth-continuous with it.
+
+    ``region``: (H, W) bool candidate pixels (above the table, not the hand, not another object).
+    Growth stays within ``grow_radius`` px of the seed and stops at depth discontinuities.
+    """
+    if not seed.any():
+        return seed
+    from ditto_core.segment.tabletop import depth_edges
+
+    r = int(cfg.grow_radius)
+    near = cv2.dilate(seed.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    cand = (near.astype(bool) & region & ~depth_edges(depth, cfg.grow_edge)) | seed
+    n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=4)
+    hit = np.unique(lab[seed])
+    hit = hit[hit > 0]
+    return np.isin(lab, hit) | seed
+
+
+class ColorModel:
+    """A smoothed 16x16x16 RGB histogram: ``likelihood(rgb)`` per pixel, for hand-vs-object decisions.
+
+    Depth cannot separate fingers from the object surface they touch; their colours usually can.
+    """
+
+    BINS = 16
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS**3, dtype=np.float64)
+
+    @staticmethod
+    def index(rgb: np.ndarray) -> np.ndarray:
+        q = (np.asarray(rgb, dtype=np.uint16) >> 4).astype(np.int64)
+        return (q[..., 0] << 8) | (q[..., 1] << 4) | q[..., 2]
+
+    def add(self, rgb: np.ndarray, mask: np.ndarray, weight: float = 1.0) -> None:
+        """Accumulate the colours of ``rgb[mask]``."""
+        if mask.any():
+            self.counts += weight * np.bincount(self.index(rgb[mask]), minlength=self.BINS**3)
+
+    @property
+    def total(self) -> float:
+        return float(self.counts.sum())
+
+    def likelihood(self, idx: np.ndarray) -> np.ndarray:
+        """Probability of each colour bin index (Laplace-smoothed, blurred over neighbouring bins)."""
+        return self._table()[idx]
+
+    def _table(self) -> np.ndarray:
+        c = self.counts.reshape(self.BINS, self.BINS, self.BINS)
+        blurred = c.copy()
+        for ax in range(3):  # a 1-2-1 blur along each colour axis (lighting changes shift bins)
+            blurred = 0.5 * blurred + 0.25 * (np.roll(blurred, 1, ax) + np.roll(blurred, -1, ax))
+        p = blurred.ravel() + 0.5
+        return p / p.sum()
+
+
+def color_veto(rgb: np.ndarray, mask: np.ndarray, own: ColorModel, other: ColorModel, ratio: float = 2.0) -> np.ndarray:
+    """(H, W) bool pixels of ``mask`` whose colour is ``ratio`` times likelier under ``other`` than ``own``."""
+    out = np.zeros(mask.shape, dtype=bool)
+    if other.total < 50 or own.total < 50 or not mask.any():
+        return out
+    idx = ColorModel.index(rgb[mask])
+    out[mask] = other.likelihood(idx) > ratio * own.likelihood(idx)
+    return out

@@ -1,0 +1,120 @@
+"""Grasp and release frames from hand-object distance and object motion (``time_steps.yaml``).
+
+Semantics of the DITTO dataset's ``time_steps.yaml``: ``t_start`` is the frame where the hand is in
+contact with the manipulated object (the trajectory starts there), ``t_stop`` the frame of release.
+Here ``t_start`` is the start of the hand-contact run that leads into the object's motion onset,
+and ``t_stop`` the first frame after the motion ends where the hand has left (its distance grows)
+or, failing that, the motion's end. User overrides win over both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ditto_core.recording import TimeSteps
+
+__all__ = ["TimingConfig", "TimingEstimate", "estimate_time_steps"]
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """Options of the grasp/release estimate."""
+
+    contact_distance: float = 0.02  # m, hand-object 3D distance counted as contact
+    release_distance: float = 0.03  # m, the hand has left the object beyond this
+    motion_threshold: float = 0.006  # m, displacement from the first frame that counts as moved
+    speed_threshold: float = 0.0015  # m per frame: slower counts as resting
+    rest_frames: int = 3  # the object rests once it is this many frames below the speed threshold
+    max_lead: int = 6  # frames: contact may start at most this long before the motion onset
+    t_start_override: int | None = None  # user's t_start (wins)
+    t_stop_override: int | None = None  # user's t_stop (wins)
+
+
+@dataclass(frozen=True)
+class TimingEstimate:
+    """Result of :func:`estimate_time_steps`: the time steps plus the cues they came from."""
+
+    time_steps: TimeSteps
+    motion_onset: int | None
+    motion_end: int | None
+    source: dict[str, str]  # {"t_start": "auto"|"user"|"none", "t_stop": ...}
+
+
+def _run_start(flags: np.ndarray, end: int) -> int | None:
+    """Start of the run of True flags that ends at ``end`` (inclusive), or None if flags[end] is False."""
+    if end < 0 or not flags[end]:
+        return None
+    i = end
+    while i > 0 and flags[i - 1]:
+        i -= 1
+    return i
+
+
+def estimate_time_steps(
+    hand_distance: np.ndarray,
+    displacement: np.ndarray,
+    config: TimingConfig | None = None,
+) -> TimingEstimate:
+    """Estimate ``t_start``/``t_stop``.
+
+    Args:
+        hand_distance: (N,) metres, minimal 3D distance between hand and object points per frame;
+            NaN where no hand is visible.
+        displacement: (N,) metres, how far the object has moved from its first-frame pose (the
+            largest displacement of its model points).
+        config: thresholds and user overrides.
+
+    Returns:
+        A :class:`TimingEstimate`; ``t_start``/``t_stop`` are None when the object never moves.
+    """
+    cfg = config or TimingConfig()
+    d = np.asarray(hand_distance, dtype=np.float64)
+    x = np.asarray(displacement, dtype=np.float64)
+    n = x.shape[0]
+    contact = np.nan_to_num(d, nan=np.inf) < cfg.contact_distance
+    moved = np.nan_to_num(x) > cfg.motion_threshold
+    onset: int | None = None
+    for i in range(n):  # first frame from which the object stays moved for two frames (noise-robust)
+        if moved[i] and (i + 1 >= n or moved[i + 1]):
+            onset = i
+            break
+    t_start: int | None = None
+    t_stop: int | None = None
+    end: int | None = None
+    if onset is not None:
+        # the grasp: contact run that leads into the onset (the frame before motion is the last static one)
+        prev = max(onset - 1, 0)
+        lead = next((j for j in range(prev, max(prev - cfg.max_lead, -1), -1) if contact[j]), None)
+        if lead is not None:
+            s = _run_start(contact, lead)
+            t_start = max(s if s is not None else lead, onset - cfg.max_lead)
+        else:
+            t_start = prev
+        # the end of motion: speed stays below threshold for rest_frames (after the peak displacement)
+        speed = np.abs(np.diff(np.nan_to_num(x), prepend=x[0]))
+        end = n - 1
+        slow = speed < cfg.speed_threshold
+        for i in range(onset + 1, n - cfg.rest_frames + 1):
+            if slow[i : i + cfg.rest_frames].all():
+                end = i
+                break
+        # release: the first frame at/after the end of motion where the hand is no longer in contact
+        far = np.nan_to_num(d, nan=np.inf) > cfg.release_distance
+        t_stop = next((j for j in range(end, n) if far[j]), end)
+        # the hand may open before the object fully rests: never report a stop before the motion ended
+        t_stop = int(max(t_stop, end))
+        if t_stop >= n:
+            t_stop = n - 1
+    src = {"t_start": "auto" if t_start is not None else "none", "t_stop": "auto" if t_stop is not None else "none"}
+    if cfg.t_start_override is not None:
+        t_start, src["t_start"] = int(cfg.t_start_override), "user"
+    if cfg.t_stop_override is not None:
+        t_stop, src["t_stop"] = int(cfg.t_stop_override), "user"
+    if t_start is not None and t_stop is not None and t_stop < t_start:
+        if src["t_stop"] == "user":
+            t_start = min(t_start, t_stop)
+        else:
+            t_stop = t_start
+    return TimingEstimate(TimeSteps(t_start=t_start, t_stop=t_stop), onset, end, src)
