@@ -155,3 +155,50 @@ class WarpedDocument(BaseModel):
     def poses(self) -> np.ndarray:
         """(T, 4, 4) float64 live-camera ``T_cam_object``."""
         return np.asarray(self.T_cam_object, dtype=np.float64)
+
+
+# --- RUN: one execution of a WARPED trajectory on the (simulated) robot (helper "robot") ---------
+
+
+class PhaseOutcome(BaseModel):
+    """One phase of a run as in the paper's failure analysis: ``ok`` and, when not, why."""
+
+    model_config = ConfigDict(extra="forbid")
+    ok: bool
+    reason: str = ""
+
+
+class RunPhases(BaseModel):
+    """The four phases, in order: the warp, the grasp, the motion (IK, limits, collisions), the task."""
+
+    model_config = ConfigDict(extra="forbid")
+    warp: PhaseOutcome
+    grasp: PhaseOutcome
+    motion: PhaseOutcome
+    task: PhaseOutcome
+
+
+class RunDocument(BaseModel):
+    """RUN: the outcome of executing a WARPED document on the robot (paper Sec. III-C, IV-D).
+
+    ``success`` is ``phases.task.ok``; a phase after a failed one is ``ok=False`` with reason
+    ``"not attempted"``. ``metrics`` are numbers (seconds, metres, degrees; see docs/robot.md),
+    ``video`` the MP4 path relative to the run directory (None when not rendered).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+    kind: str = "ditto.run/v1"
+    task: str | None = None
+    seed: int | None = None
+    success: bool
+    phases: RunPhases
+    metrics: dict[str, float] = Field(default_factory=dict)
+    grasp: dict[str, float | list[list[float]]] | None = Field(
+        default=None, description="the chosen grasp: T_base_ee (4x4), width (m), quality, rank"
+    )
+    video: str | None = None
+    warnings: list[str] = Field(default_factory=list)
+    timings: dict[str, float] = Field(default_factory=dict, description="seconds per stage")
+
+
+__all__ += ["PhaseOutcome", "RunPhases", "RunDocument"]

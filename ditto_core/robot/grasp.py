@@ -1,0 +1,310 @@
+"""Grasp candidates for the Panda hand on a live point cloud, and their ranking (paper Sec. III-C).
+
+The paper detects grasps with Contact-GraspNet over the live scene, keeps those on the re-detected
+object mask, filters them by IK reachability and picks the one closest to the warped hand position.
+Our CPU default replaces the network by an **antipodal sampler** on the single-view object cloud:
+
+1. approach directions on a hemisphere around "down" (world +z up) and rolls about each approach;
+2. for each, the tool centre point is placed ``depth`` past the first object surface met along the
+   approach; the object points between the pads give the contact patches, the grasp is re-centred
+   between them and the width between the fingers is measured on the whole swept finger length;
+3. antipodality: the visible surface normals at the two contact patches must be parallel to the
+   closing axis (friction cone); width must fit the 8 cm stroke with clearance;
+4. collision: no scene point (object, table, neighbours) inside the open fingers or the palm,
+   over the whole straight approach from the pre-grasp pose.
+
+Frames: everything in one frame with +z up (the arm base), metres. The tool frame is the Panda's
+``panda_hand_tcp``: +z approach, +y finger closing axis, origin between the pads.
+:class:`ContactGraspNet` is the adapter for the paper's network; it needs local weights.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ditto_core.errors import InvalidConfig, MissingWeights, NoReachableGrasp
+
+__all__ = [
+    "Grasp",
+    "GraspConfig",
+    "GripperGeometry",
+    "estimate_normals",
+    "sample_antipodal_grasps",
+    "rank_grasps",
+    "ContactGraspNet",
+    "voxel_downsample",
+]
+
+
+@dataclass(frozen=True)
+class GripperGeometry:
+    """The Panda hand in the tcp frame (from the URDF's collision boxes), metres."""
+
+    max_opening: float = 0.08  # between the pad faces when open
+    pad_half_height: float = 0.009  # pads span z in [-h, +h] around the tcp
+    pad_half_width: float = 0.009  # along x
+    finger_thickness: float = 0.02  # along y, outside the pad faces
+    finger_half_width: float = 0.0115
+    finger_length: float = 0.045  # from the finger base (palm) to the tcp
+    tip_beyond_tcp: float = 0.0115  # the fingertip extends past the tcp along +z
+    palm_half_x: float = 0.035
+    palm_half_y: float = 0.105
+    palm_depth: float = 0.11  # behind the finger bases
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    elevations_deg: tuple[float, ...] = (-90.0, -65.0, -40.0, -15.0, 0.0)  # approach elevation (down = -90)
+    azimuths: int = 12  # approach azimuths per elevation
+    rolls: int = 8  # rotations about the approach over 180 deg
+    x_offsets: tuple[float, ...] = (-0.012, 0.0, 0.012)  # lateral offsets along the finger width axis
+    depths: tuple[float, ...] = (0.008, 0.016, 0.024, 0.034)  # tcp past the first surface point
+    clearance: float = 0.006  # free space required on each side of the object when open
+    min_width: float = 0.004  # thinner is not a grasp (noise)
+    min_contact_points: int = 6  # object points between the pads
+    friction_cone_deg: float = 40.0  # normals at the contacts within this angle of the closing axis
+    pregrasp_distance: float = 0.1  # straight approach length checked for collisions
+    collision_margin: float = 0.003
+    voxel: float = 0.004  # downsampling of the clouds
+    scene_radius: float = 0.3  # scene points this close to the object are checked for collisions
+    max_grasps: int = 200
+    min_quality: float = 0.4  # weaker candidates (edge and corner pinches) are dropped
+    rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """One grasp: ``T_frame_tcp`` (4, 4) in the frame of the input clouds, fingers' ``width`` (m),
+    ``quality`` in [0, 1], ``depth`` of the tcp past the first surface point (m)."""
+
+    T_frame_tcp: np.ndarray
+    width: float
+    quality: float
+    depth: float
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.T_frame_tcp[:3, 3]
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.T_frame_tcp[:3, 2]
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """(N, 3) -> (M, 3): the first point of every ``voxel``-sized cell (deterministic)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) == 0:
+        return p
+    keys = np.floor(p / voxel).astype(np.int64)
+    _, idx = np.unique(keys, axis=0, return_index=True)
+    return p[np.sort(idx)]
+
+
+def estimate_normals(points: np.ndarray, viewpoint: np.ndarray, *, k: int = 16) -> np.ndarray:
+    """(N, 3) unit normals of (N, 3) points by local PCA (open3d), flipped towards ``viewpoint`` (3,)."""
+    import open3d as o3d
+
+    p = np.asarray(points, dtype=np.float64)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=k))
+    n = np.asarray(pc.normals)
+    flip = np.einsum("ij,ij->i", n, np.asarray(viewpoint)[None] - p) < 0
+    n[flip] *= -1
+    return n
+
+
+def _approach_frames(cfg: GraspConfig) -> list[np.ndarray]:
+    Rs = []
+    for el in cfg.elevations_deg:
+        e = np.deg2rad(el)
+        n_az = 1 if abs(el + 90.0) < 1e-6 else cfg.azimuths
+        for i in range(n_az):
+            az = 2 * np.pi * i / n_az
+            a = np.array([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)])
+            a /= np.linalg.norm(a)
+            u = np.cross(a, [0.0, 0.0, 1.0]) if abs(a[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+            u -= a * (u @ a)
+            u /= np.linalg.norm(u)
+            v = np.cross(a, u)
+            for j in range(cfg.rolls):
+                psi = np.pi * j / cfg.rolls
+                y = np.cos(psi) * u + np.sin(psi) * v
+                x = np.cross(y, a)
+                Rs.append(np.stack([x, y, a], axis=1))
+    return Rs
+
+
+def sample_antipodal_grasps(
+    object_points: np.ndarray,
+    scene_points: np.ndarray,
+    *,
+    viewpoint: np.ndarray,
+    config: GraspConfig | None = None,
+    gripper: GripperGeometry | None = None,
+    object_normals: np.ndarray | None = None,
+) -> list[Grasp]:
+    """Antipodal grasps on a single-view object cloud, free of collisions with the scene cloud.
+
+    Args:
+        object_points: (N, 3) float64 metres, points of the object to grasp (inside its mask), +z up.
+        scene_points: (M, 3) float64, every observed point (table, other objects, the object itself).
+        viewpoint: (3,) camera centre in the same frame (orients the normals).
+    Returns:
+        grasps sorted by quality, best first (possibly empty; :func:`rank_grasps` raises on empty).
+    """
+    cfg = config or GraspConfig()
+    g = gripper or GripperGeometry()
+    obj = voxel_downsample(object_points, cfg.voxel * 0.75)
+    if len(obj) < cfg.min_contact_points:
+        raise NoReachableGrasp(
+            f"the object cloud has {len(obj)} valid points; at least {cfg.min_contact_points} needed"
+        )
+    normals = estimate_normals(obj, viewpoint) if object_normals is None else np.asarray(object_normals)
+    centroid = obj.mean(axis=0)
+    scene = voxel_downsample(scene_points, cfg.voxel)
+    scene = scene[np.linalg.norm(scene - centroid, axis=1) < cfg.scene_radius]
+    cos_cone = np.cos(np.deg2rad(cfg.friction_cone_deg))
+    half_open = g.max_opening / 2
+    out: list[Grasp] = []
+    for R in _approach_frames(cfg):
+        Po = (obj - centroid) @ R  # object in the rotated frame (x width, y closing, z approach)
+        Ps = (scene - centroid) @ R
+        No = normals @ R
+        for cx in cfg.x_offsets:
+            col = np.abs(Po[:, 0] - cx) < g.pad_half_width
+            if col.sum() < cfg.min_contact_points:
+                continue
+            z_first = float(Po[col, 2].min())
+            z_last = float(Po[col, 2].max())
+            for depth in cfg.depths:
+                if depth > (z_last - z_first) + g.pad_half_height:
+                    continue
+                tz = z_first + depth
+                pad = col & (np.abs(Po[:, 2] - tz) < g.pad_half_height)
+                if pad.sum() < cfg.min_contact_points:
+                    continue
+                ypad = Po[pad, 1]
+                cy = 0.5 * (ypad.max() + ypad.min())
+                swept = col & (Po[:, 2] > tz - g.finger_length) & (Po[:, 2] < tz + g.tip_beyond_tcp)
+                ys = Po[swept, 1] - cy
+                width = float(ys.max() - ys.min())
+                pad_width = float(ypad.max() - ypad.min())
+                if width < cfg.min_width or width > g.max_opening - 2 * cfg.clearance:
+                    continue
+                if pad_width < 0.7 * width:  # the widest part must be between the pads, not above them
+                    continue
+                # antipodality: normals at the two contact patches along -/+ closing axis
+                yp = Po[pad, 1]
+                npad = No[pad]
+                left = yp < yp.min() + 0.004
+                right = yp > yp.max() - 0.004
+                # 1 for normals along the closing axis, 0 at the friction cone's border and beyond
+                al = float(np.mean(np.clip((-npad[left, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if left.any() else 0.0
+                ar = float(np.mean(np.clip((npad[right, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if right.any() else 0.0
+                antipodal = max(al, ar) * 0.6 + min(al, ar) * 0.4
+                if antipodal < 0.15:
+                    continue
+                # collisions of the open fingers and the palm along the approach corridor
+                q = Ps - np.array([cx, cy, tz])
+                m = cfg.collision_margin
+                zlo = -g.finger_length - cfg.pregrasp_distance
+                in_x = np.abs(q[:, 0]) < g.finger_half_width + m
+                in_z = (q[:, 2] > zlo) & (q[:, 2] < g.tip_beyond_tcp + m)
+                ay = np.abs(q[:, 1])
+                fingers = in_x & in_z & (ay > half_open - m) & (ay < half_open + g.finger_thickness + m)
+                if fingers.any():
+                    continue
+                palm = (
+                    (np.abs(q[:, 0]) < g.palm_half_x + m)
+                    & (ay < g.palm_half_y + m)
+                    & (q[:, 2] < -g.finger_length + m)
+                    & (q[:, 2] > -g.finger_length - g.palm_depth - cfg.pregrasp_distance)
+                )
+                if palm.any():
+                    continue
+                # quality: antipodal contacts, a vertical approach, the grasp axis near the centroid
+                offset = float(np.hypot(cx, cy))
+                verticality = float(-R[2, 2])  # 1 for straight down
+                quality = (
+                    0.35 * antipodal
+                    + 0.35 * max(verticality, 0.0) ** 2
+                    + 0.2 * np.exp(-offset / 0.02)
+                    + 0.1 * min(depth / 0.024, 1.0)
+                )
+                if quality < cfg.min_quality:
+                    continue
+                T = np.eye(4)
+                T[:3, :3] = R
+                T[:3, 3] = centroid + R @ np.array([cx, cy, tz])
+                out.append(Grasp(T, width, float(quality), float(depth)))
+    out.sort(key=lambda gr: -gr.quality)
+    return out[: cfg.max_grasps]
+
+
+def rank_grasps(
+    grasps: list[Grasp], *, hand_position: np.ndarray | None, config: GraspConfig | None = None
+) -> list[Grasp]:
+    """Order grasps by distance to the warped hand position (paper: the affordance step), ties by quality.
+
+    The key is ``|p_grasp - p_hand| + w (1 - quality)`` with ``w = rank_quality_weight`` metres; without a
+    hand position the order is by quality. Raises :class:`NoReachableGrasp` when ``grasps`` is empty.
+    """
+    cfg = config or GraspConfig()
+    if not grasps:
+        raise NoReachableGrasp(
+            "no collision-free antipodal grasp on the object: the object may be wider than the 8 cm stroke, "
+            "too thin, or surrounded by obstacles"
+        )
+    if hand_position is None:
+        return sorted(grasps, key=lambda g: -g.quality)
+    h = np.asarray(hand_position, dtype=np.float64)
+    return sorted(
+        grasps, key=lambda g: float(np.linalg.norm(g.position - h)) + cfg.rank_quality_weight * (1 - g.quality)
+    )
+
+
+class ContactGraspNet:
+    """Adapter for Contact-GraspNet (Sundermeyer et al. 2021), the paper's grasp network.
+
+    Weights are never downloaded: pass ``weights`` or set ``DITTO_CGN_WEIGHTS`` to a local checkpoint of
+    the PyTorch port (module ``contact_graspnet_pytorch``). Without them, :class:`MissingWeights`.
+    """
+
+    ENV = "DITTO_CGN_WEIGHTS"
+
+    def __init__(self, weights: str | Path | None = None) -> None:
+        path = weights or os.environ.get(self.ENV)
+        if not path:
+            raise MissingWeights(
+                f"Contact-GraspNet needs a local checkpoint: set {self.ENV}=/path/to/weights or use the default "
+                "'antipodal' grasp sampler"
+            )
+        p = Path(path)
+        if not p.is_file():
+            raise MissingWeights(f"Contact-GraspNet weights {p} (from {self.ENV}) do not exist or are not a file")
+        try:
+            import contact_graspnet_pytorch  # type: ignore[import-not-found]
+        except ImportError as exc:
+            raise MissingWeights(
+                f"weights {p} are configured but the package contact_graspnet_pytorch is not installed"
+            ) from exc
+        self.weights = p
+        self._module = contact_graspnet_pytorch
+
+    def predict(self, object_points: np.ndarray, scene_points: np.ndarray) -> list[Grasp]:  # pragma: no cover
+        raise MissingWeights(f"Contact-GraspNet inference with {self.weights} is not wired in this build")
+
+
+def make_sampler_config(**overrides: object) -> GraspConfig:
+    """A :class:`GraspConfig` with overrides; unknown names raise :class:`InvalidConfig`."""
+    valid = set(GraspConfig.__dataclass_fields__)
+    bad = sorted(set(overrides) - valid)
+    if bad:
+        raise InvalidConfig(f"unknown grasp options {bad}; valid options are {sorted(valid)}")
+    return replace(GraspConfig(), **overrides)  # type: ignore[arg-type]

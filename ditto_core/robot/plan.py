@@ -1,0 +1,294 @@
+"""From a warped object trajectory and a grasp to a timed joint trajectory (paper Sec. III-C).
+
+With a stable grasp the hand moves rigidly with the object, so the end-effector poses are
+
+    T_base_ee(t) = T_base_cam @ T_cam_object(t) @ T_object_ee,   T_object_ee = T_cam_object(0)^-1 @ T_cam_ee_grasp
+
+(``T_cam_object`` from the WARPED document, live camera frame). The poses between the sparse warped
+steps are interpolated on SE(3) (linear position, slerp rotation) so consecutive waypoints are close
+and IK can follow them continuously. :func:`time_parameterize` turns a joint path into a C2 cubic
+spline whose velocities and accelerations stay within the Panda's limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, Slerp
+
+from ditto_core.errors import IKFailed
+
+__all__ = [
+    "ee_path_from_object_path",
+    "interpolate_poses",
+    "offset_along_approach",
+    "TimedPath",
+    "time_parameterize",
+    "PlanConfig",
+    "MotionPlan",
+    "plan_motion",
+]
+
+
+def ee_path_from_object_path(T_base_cam: np.ndarray, T_cam_object: np.ndarray, T_object_ee: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) ``T_base_ee(t) = T_base_cam @ T_cam_object(t) @ T_object_ee`` for (T, 4, 4) object poses."""
+    return np.einsum("ij,tjk,kl->til", np.asarray(T_base_cam), np.asarray(T_cam_object), np.asarray(T_object_ee))
+
+
+def interpolate_poses(T: np.ndarray, *, max_step: float = 0.01, max_angle: float = 0.05) -> np.ndarray:
+    """Densify (N, 4, 4) poses: between consecutive poses insert points so that no step moves more than
+    ``max_step`` metres or rotates more than ``max_angle`` radians. Returns (M, 4, 4), M >= N, including
+    every input pose."""
+    T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
+    out = [T[0]]
+    for a, b in zip(T[:-1], T[1:], strict=True):
+        d = float(np.linalg.norm(b[:3, 3] - a[:3, 3]))
+        ang = float(np.linalg.norm(Rotation.from_matrix(b[:3, :3] @ a[:3, :3].T).as_rotvec()))
+        n = max(1, int(np.ceil(max(d / max_step, ang / max_angle))))
+        slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([a[:3, :3], b[:3, :3]])))
+        for s in np.arange(1, n + 1) / n:
+            M = np.eye(4)
+            M[:3, :3] = slerp([s]).as_matrix()[0]
+            M[:3, 3] = (1 - s) * a[:3, 3] + s * b[:3, 3]
+            out.append(M)
+    return np.stack(out)
+
+
+def offset_along_approach(T_base_ee: np.ndarray, distance: float) -> np.ndarray:
+    """The pose moved ``distance`` metres back along its own approach axis (-z of the tool frame)."""
+    T = np.array(T_base_ee, dtype=np.float64)
+    T[:3, 3] -= distance * T[:3, 2]
+    return T
+
+
+@dataclass(frozen=True)
+class TimedPath:
+    """A joint trajectory: knots ``times`` (K,) seconds, ``q`` (K, 7) radians; ``spline`` interpolates C2."""
+
+    times: np.ndarray
+    q: np.ndarray
+    spline: CubicSpline
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def sample(self, t: float | np.ndarray) -> np.ndarray:
+        """Joint angles (7,) or (n, 7) at time(s) ``t``, clamped to [0, duration]."""
+        return np.asarray(self.spline(np.clip(t, 0.0, self.duration)))
+
+    def velocity(self, t: float | np.ndarray) -> np.ndarray:
+        return np.asarray(self.spline(np.clip(t, 0.0, self.duration), 1))
+
+    def acceleration(self, t: float | np.ndarray) -> np.ndarray:
+        return np.asarray(self.spline(np.clip(t, 0.0, self.duration), 2))
+
+
+def time_parameterize(
+    q: np.ndarray,
+    *,
+    v_max: np.ndarray,
+    a_max: np.ndarray,
+    speed: float = 0.5,
+    min_duration: float = 0.2,
+    samples_per_segment: int = 8,
+) -> TimedPath:
+    """Time a joint path (K, 7) so that |dq/dt| <= ``speed`` * v_max and |d2q/dt2| <= ``speed`` * a_max.
+
+    Segment durations start from the velocity bound of each segment, then the whole clamped spline
+    (zero velocity at both ends) is stretched until the sampled velocity and acceleration bounds hold.
+    Raises :class:`IKFailed` for a path with non-finite entries.
+    """
+    q = np.asarray(q, dtype=np.float64).reshape(-1, 7)
+    if not np.all(np.isfinite(q)):
+        raise IKFailed("the joint path contains non-finite values")
+    vl = np.asarray(v_max) * speed
+    al = np.asarray(a_max) * speed
+    if len(q) == 1:
+        q = np.vstack([q, q])
+    dq = np.abs(np.diff(q, axis=0))
+    seg = np.maximum((dq / vl).max(axis=1), 1e-3)
+    # short moves are limited by acceleration: t >= 2 sqrt(d / a) for a rest-to-rest move
+    seg = np.maximum(seg, 2.0 * np.sqrt((dq / al).max(axis=1)) / np.sqrt(len(seg)))
+    total = float(seg.sum())
+    if total < min_duration:
+        seg *= min_duration / total
+    for _ in range(12):
+        times = np.concatenate([[0.0], np.cumsum(seg)])
+        sp = CubicSpline(times, q, bc_type="clamped")
+        ts = np.linspace(0.0, times[-1], max(len(times) * samples_per_segment, 50))
+        vr = float((np.abs(sp(ts, 1)) / vl).max())
+        ar = float((np.abs(sp(ts, 2)) / al).max())
+        scale = max(vr, np.sqrt(ar))
+        if scale <= 1.0:
+            break
+        seg *= scale * 1.02
+    times = np.concatenate([[0.0], np.cumsum(seg)])
+    return TimedPath(times, q, CubicSpline(times, q, bc_type="clamped"))
+
+
+# ---------------------------------------------------------------------------------------------
+# grasp selection by reachability and the full motion plan
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    pregrasp_distance: float = 0.10  # metres back along the approach before the straight grasp move
+    retreat_distance: float = 0.10  # metres back along the approach after release
+    max_step: float = 0.01  # metres between Cartesian waypoints
+    max_angle: float = 0.05  # radians between Cartesian waypoints
+    free_speed: float = 0.8  # fraction of the joint velocity/acceleration limits for free motion
+    contact_speed: float = 0.2  # ... for the grasp approach, the follow and the retreat
+    max_grasps_tried: int = 60  # ranked grasps checked for reachability before giving up
+    time_budget: float = 3.0  # seconds of IK for the reachability filter
+
+
+@dataclass(frozen=True)
+class MotionPlan:
+    """The robot motion of one run, arm base frame.
+
+    ``grasp_T_base_ee`` (4, 4) the chosen grasp; ``T_object_ee`` (4, 4) the hand in the object frame;
+    ``ee_path`` (N, 4, 4) the densified end-effector poses of the follow phase; ``approach`` / ``follow``
+    / ``retreat`` timed joint trajectories; ``grasp_index`` the rank of the chosen grasp; ``tried`` how
+    many were checked; ``rejections`` reason -> count for the grasps skipped.
+    """
+
+    grasp_T_base_ee: np.ndarray
+    grasp_width: float
+    T_object_ee: np.ndarray
+    ee_path: np.ndarray
+    approach: TimedPath
+    follow: TimedPath
+    retreat: TimedPath
+    grasp_index: int
+    tried: int
+    rejections: dict[str, int]
+
+
+def _rot_z_pi() -> np.ndarray:
+    T = np.eye(4)
+    T[0, 0] = T[1, 1] = -1.0
+    return T
+
+
+def plan_motion(
+    kin: object,
+    grasps_T_base_ee: list[np.ndarray],
+    *,
+    grasp_widths: list[float] | None = None,
+    T_base_object: np.ndarray,
+    q_start: np.ndarray,
+    q_via: np.ndarray | None = None,
+    config: PlanConfig | None = None,
+    ik_config: object | None = None,
+) -> MotionPlan:
+    """Pick the first ranked grasp whose pre-grasp, grasp and every follow waypoint are reachable.
+
+    Args:
+        kin: :class:`ditto_core.robot.panda.PandaKinematics`.
+        grasps_T_base_ee: ranked grasp poses (4, 4), arm base frame, best first.
+        T_base_object: (T, 4, 4) warped object poses in the base frame (``T_base_cam @ T_cam_object(t)``).
+        q_start: (7,) the arm's current configuration.
+        q_via: (V, 7) joint waypoints of the free motion before the pre-grasp (e.g. unfolding the arm
+            from its observation pose); the pre-grasp IK is seeded from the last one.
+    Raises:
+        NoReachableGrasp: no grasp passed (the message counts the reasons).
+    """
+    import time
+
+    from ditto_core.errors import NoReachableGrasp
+    from ditto_core.robot.ik import IKConfig, solve_ik, solve_path
+
+    cfg = config or PlanConfig()
+    ikc = ik_config if isinstance(ik_config, IKConfig) else IKConfig()
+    T_bo = np.asarray(T_base_object, dtype=np.float64).reshape(-1, 4, 4)
+    q_start = np.asarray(q_start, dtype=np.float64)
+    via = np.zeros((0, 7)) if q_via is None else np.asarray(q_via, dtype=np.float64).reshape(-1, 7)
+    q_seed = via[-1] if len(via) else q_start
+    rejections: dict[str, int] = {}
+    t0 = time.perf_counter()
+    quick = IKConfig(**{**ikc.__dict__, "restarts": 2})
+    tried = 0
+    for idx, Tg0 in enumerate(grasps_T_base_ee[: cfg.max_grasps_tried]):
+        if time.perf_counter() - t0 > cfg.time_budget:
+            rejections["time budget"] = rejections.get("time budget", 0) + 1
+            break
+        tried += 1
+        for Tg in (np.asarray(Tg0), np.asarray(Tg0) @ _rot_z_pi()):
+            try:
+                T_pre = offset_along_approach(Tg, cfg.pregrasp_distance)
+                pre = solve_ik(kin, T_pre, q_seed=q_seed, config=quick, posture=q_seed)  # type: ignore[arg-type]
+                T_obj_ee = np.linalg.inv(T_bo[0]) @ Tg
+                ee = np.einsum("tij,jk->tik", T_bo, T_obj_ee)
+                dense_in = interpolate_poses(np.stack([T_pre, Tg]), max_step=cfg.max_step, max_angle=cfg.max_angle)
+                q_in = solve_path(kin, dense_in[1:], q_start=pre.q, config=ikc)  # type: ignore[arg-type]
+                dense_follow = interpolate_poses(ee, max_step=cfg.max_step, max_angle=cfg.max_angle)
+                q_follow = solve_path(kin, dense_follow[1:], q_start=q_in[-1], config=ikc)  # type: ignore[arg-type]
+                T_end = dense_follow[-1]
+                dense_out = interpolate_poses(
+                    np.stack([T_end, offset_along_approach(T_end, cfg.retreat_distance)]),
+                    max_step=cfg.max_step,
+                    max_angle=cfg.max_angle,
+                )
+                q_out = solve_path(kin, dense_out[1:], q_start=q_follow[-1], config=ikc)  # type: ignore[arg-type]
+            except IKFailed as exc:
+                key = (
+                    "unreachable pre-grasp" if "no joint configuration" in str(exc) else "path not continuous/reachable"
+                )
+                rejections[key] = rejections.get(key, 0) + 1
+                continue
+            vmax = kin.velocity_limit  # type: ignore[attr-defined]
+            amax = kin.acceleration_limit  # type: ignore[attr-defined]
+            free = time_parameterize(np.vstack([q_start, *via, pre.q]), v_max=vmax, a_max=amax, speed=cfg.free_speed)
+            inward = time_parameterize(np.vstack([pre.q, q_in]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
+            approach = _concat(free, inward)
+            follow = time_parameterize(np.vstack([q_in[-1], q_follow]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
+            retreat = time_parameterize(
+                np.vstack([q_follow[-1], q_out]), v_max=vmax, a_max=amax, speed=cfg.contact_speed
+            )
+            return MotionPlan(
+                grasp_T_base_ee=Tg,
+                grasp_width=float(grasp_widths[idx]) if grasp_widths is not None else float("nan"),
+                T_object_ee=np.linalg.inv(T_bo[0]) @ Tg,
+                ee_path=dense_follow,
+                approach=approach,
+                follow=follow,
+                retreat=retreat,
+                grasp_index=idx,
+                tried=tried,
+                rejections=rejections,
+            )
+    reasons = ", ".join(f"{k}: {v}" for k, v in rejections.items()) or "no candidates"
+    raise NoReachableGrasp(
+        f"none of the {tried} best-ranked grasps (of {len(grasps_T_base_ee)}) is reachable along the whole "
+        f"trajectory ({reasons})"
+    )
+
+
+def _concat(a: TimedPath, b: TimedPath) -> TimedPath:
+    times = np.concatenate([a.times, a.times[-1] + b.times[1:]])
+    q = np.vstack([a.q, b.q[1:]])
+    # keep each part's own spline: a piecewise evaluation through a wrapper spline of the knots would
+    # overshoot at the junction (rest-to-rest there)
+    return TimedPath(times, q, _Piecewise(a, b))  # type: ignore[arg-type]
+
+
+class _Piecewise:
+    """Callable like a CubicSpline (``f(t, nu=0)``) that evaluates ``a`` then ``b``."""
+
+    def __init__(self, a: TimedPath, b: TimedPath) -> None:
+        self.a, self.b, self.t_split = a, b, a.duration
+
+    def __call__(self, t: float | np.ndarray, nu: int = 0) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        scalar = t.ndim == 0
+        tt = np.atleast_1d(t)
+        out = np.empty((len(tt), 7))
+        first = tt <= self.t_split
+        if first.any():
+            out[first] = self.a.spline(tt[first], nu)
+        if (~first).any():
+            out[~first] = self.b.spline(np.clip(tt[~first] - self.t_split, 0.0, self.b.duration), nu)
+        return out[0] if scalar else out

@@ -1,0 +1,208 @@
+"""Position-controlled execution of a :class:`~ditto_core.robot.plan.MotionPlan` in MuJoCo.
+
+As in the paper (Sec. III-C, "we stop in between to close the gripper and confirm the grasp") the run
+has separate phases: approach (free motion to the pre-grasp, straight move in), close and check the
+grasp (fingers stopped by the object and touching it), follow the warped trajectory, release,
+retreat. The arm tracks the timed joint splines with its position actuators; the hand is a
+force-limited position actuator.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ditto_core.robot.panda import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN
+from ditto_core.robot.plan import MotionPlan, TimedPath
+
+__all__ = ["ExecConfig", "ExecutionResult", "execute_plan"]
+
+
+@dataclass(frozen=True)
+class ExecConfig:
+    close_time: float = 0.8  # seconds to close the hand
+    open_time: float = 0.5  # seconds to open it
+    settle_time: float = 0.8  # seconds after the retreat before the success check
+    min_finger_gap: float = 0.003  # metres per finger: a hand closed further caught nothing
+    video_fps: float = 12.5
+    max_tracking_error: float = 0.25  # radians: larger means the arm is blocked (collision)
+
+
+@dataclass
+class ExecutionResult:
+    """What happened: per phase ok/reason, a few metrics and the video frames (viewer camera)."""
+
+    grasp_ok: bool = False
+    grasp_reason: str = ""
+    motion_ok: bool = False
+    motion_reason: str = ""
+    finger_gap: float = float("nan")
+    max_tracking_error: float = 0.0
+    sim_time: float = 0.0
+    wall_time_physics: float = 0.0
+    wall_time_render: float = 0.0
+    frames: list[np.ndarray] = field(default_factory=list)
+    grasp_contacts: list[str] = field(default_factory=list)
+
+
+class _Sim:
+    def __init__(self, model: object, data: object, frame_cb: Callable[[], None] | None, fps: float) -> None:
+        import mujoco
+
+        self.m, self.d, self.mj = model, data, mujoco
+        self.arm_q = [model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in ARM_JOINTS]  # type: ignore[attr-defined]
+        self.arm_act = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"act{i + 1}") for i in range(7)]
+        self.grip_act = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
+        self.finger_q = [
+            model.jnt_qposadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]  # type: ignore[attr-defined]
+            for j in FINGER_JOINTS
+        ]
+        self.dt = float(model.opt.timestep)  # type: ignore[attr-defined]
+        self.frame_cb, self.frame_dt = frame_cb, 1.0 / fps
+        self.next_frame = 0.0
+        self.t_phys = 0.0
+        self.t_render = 0.0
+        self.max_err = 0.0
+
+    def q(self) -> np.ndarray:
+        return np.array(self.d.qpos[self.arm_q])  # type: ignore[attr-defined]
+
+    def finger(self) -> float:
+        return float(np.mean(self.d.qpos[self.finger_q]))  # type: ignore[attr-defined]
+
+    def step(self, q_cmd: np.ndarray | None, grip: float | None) -> None:
+        if q_cmd is not None:
+            self.d.ctrl[self.arm_act] = q_cmd  # type: ignore[attr-defined]
+        if grip is not None:
+            self.d.ctrl[self.grip_act] = grip  # type: ignore[attr-defined]
+        t0 = time.perf_counter()
+        self.mj.mj_step(self.m, self.d)
+        self.t_phys += time.perf_counter() - t0
+        if q_cmd is not None:
+            self.max_err = max(self.max_err, float(np.abs(self.q() - q_cmd).max()))
+        if self.frame_cb is not None and self.d.time >= self.next_frame:  # type: ignore[attr-defined]
+            t1 = time.perf_counter()
+            self.frame_cb()
+            self.t_render += time.perf_counter() - t1
+            self.next_frame += self.frame_dt
+
+    def follow(self, path: TimedPath, grip: float | None) -> None:
+        n = int(np.ceil(path.duration / self.dt))
+        for k in range(1, n + 1):
+            self.step(path.sample(k * self.dt), grip)
+
+    def hold(self, seconds: float, grip: float | None) -> None:
+        q = np.array(self.d.ctrl[self.arm_act])  # type: ignore[attr-defined]
+        for _ in range(int(np.ceil(seconds / self.dt))):
+            self.step(q, grip)
+
+
+def _hand_touches(model: object, data: object, body_ids: set[int]) -> bool:
+    import mujoco
+
+    fingers = {
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "panda_leftfinger"),
+        mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "panda_rightfinger"),
+    }
+    touched = set()
+    for i in range(data.ncon):  # type: ignore[attr-defined]
+        c = data.contact[i]  # type: ignore[attr-defined]
+        b1 = int(model.geom_bodyid[c.geom1])  # type: ignore[attr-defined]
+        b2 = int(model.geom_bodyid[c.geom2])  # type: ignore[attr-defined]
+        if b1 in fingers and b2 in body_ids:
+            touched.add(b1)
+        elif b2 in fingers and b1 in body_ids:
+            touched.add(b2)
+    return len(touched) == 2
+
+
+def _finger_contacts(model: object, data: object) -> list[str]:
+    """Names of the geoms the fingers touch (for the RUN document's diagnostics)."""
+    import mujoco
+
+    names = set()
+    for i in range(data.ncon):  # type: ignore[attr-defined]
+        c = data.contact[i]  # type: ignore[attr-defined]
+        n1 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, c.geom1) or ""
+        n2 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, c.geom2) or ""
+        if "finger" in n1 and "finger" not in n2:
+            names.add(f"{n1}:{n2}")
+        elif "finger" in n2 and "finger" not in n1:
+            names.add(f"{n2}:{n1}")
+    return sorted(names)
+
+
+def execute_plan(
+    model: object,
+    data: object,
+    plan: MotionPlan,
+    *,
+    object_bodies: set[int],
+    config: ExecConfig | None = None,
+    frame_cb: Callable[[], None] | None = None,
+    progress: Callable[[float, str], None] | None = None,
+) -> ExecutionResult:
+    """Run the plan; ``object_bodies`` are the MuJoCo body ids the hand should hold (the manipulated body).
+
+    ``frame_cb`` is called at ``config.video_fps`` of simulated time (it renders a video frame).
+    The execution stops early when the grasp check fails (the run's ``grasp`` phase) or the arm is
+    blocked (tracking error above ``max_tracking_error``: the ``motion`` phase).
+    """
+    cfg = config or ExecConfig()
+    sim = _Sim(model, data, frame_cb, cfg.video_fps)
+    res = ExecutionResult()
+    t_wall = time.perf_counter()
+
+    def report(f: float, s: str) -> None:
+        if progress is not None:
+            progress(f, s)
+
+    report(0.0, "approach")
+    sim.follow(plan.approach, FINGER_OPEN)
+    if sim.max_err > cfg.max_tracking_error:
+        res.motion_reason = f"blocked during the approach (tracking error {sim.max_err:.2f} rad): a collision"
+        res.grasp_reason = "not attempted"
+        return _finish(res, sim, t_wall)
+    report(0.3, "close")
+    sim.hold(cfg.close_time, 0.0)
+    gap = sim.finger()
+    res.finger_gap = gap
+    touching = _hand_touches(model, data, object_bodies)
+    res.grasp_contacts = _finger_contacts(model, data)
+    if gap < cfg.min_finger_gap or not touching:
+        res.grasp_reason = f"the hand closed to {2 * gap * 1000:.1f} mm" + (
+            "" if touching else " without both fingers touching the object"
+        )
+        res.motion_reason = "not attempted"
+        sim.hold(cfg.open_time, FINGER_OPEN)
+        return _finish(res, sim, t_wall)
+    res.grasp_ok = True
+    report(0.45, "follow")
+    sim.max_err = 0.0
+    sim.follow(plan.follow, 0.0)
+    held = _hand_touches(model, data, object_bodies)
+    follow_err = sim.max_err
+    report(0.8, "release")
+    sim.hold(cfg.open_time, FINGER_OPEN)
+    report(0.85, "retreat")
+    sim.follow(plan.retreat, FINGER_OPEN)
+    sim.hold(cfg.settle_time, FINGER_OPEN)
+    if follow_err > cfg.max_tracking_error:
+        res.motion_reason = f"the arm could not track the trajectory (error {follow_err:.2f} rad): blocked"
+    elif not held:
+        res.motion_reason = "the object slipped out of the hand during the trajectory"
+    else:
+        res.motion_ok = True
+    report(1.0, "done")
+    return _finish(res, sim, t_wall)
+
+
+def _finish(res: ExecutionResult, sim: _Sim, t_wall: float) -> ExecutionResult:
+    res.max_tracking_error = sim.max_err
+    res.sim_time = float(sim.d.time)  # type: ignore[attr-defined]
+    res.wall_time_physics = sim.t_phys
+    res.wall_time_render = sim.t_render
+    return res

@@ -1,0 +1,250 @@
+"""The execution loop: a WARPED trajectory and a live scene -> grasp, IK, simulated execution, outcome.
+
+No ground truth enters the loop. Its inputs are the live RGB-D frame, the WARPED document (computed
+by :func:`ditto_core.warp.warp_trajectory` from the demonstration and that frame, the API's code path),
+the arm's kinematics and the camera's pose in the arm base frame (hand-eye calibration):
+
+1. object mask: the table plane and the segments standing on it (:mod:`ditto_core.segment.tabletop`);
+   the segment under the warped object centre (``T_cam_object[0]``), cut to a ball around it and to
+   the re-detection box when the warp reports one;
+2. grasps: antipodal sampler on that object cloud, collision-checked against the whole live cloud,
+   ranked by distance to the warped hand position (paper Sec. III-C);
+3. reachability and motion: the first ranked grasp whose pre-grasp, grasp and every waypoint of
+   ``T_base_ee(t) = T_base_cam T_cam_object(t) T_object_ee`` have continuous IK solutions;
+4. execution in MuJoCo with position control, then the task check (:mod:`ditto_core.sim.success`,
+   the only place that reads the simulator's state).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ditto_core.camera import lift_depth, project_points
+from ditto_core.documents import PhaseOutcome, RunDocument, RunPhases, WarpedDocument, as_nested
+from ditto_core.errors import DittoError, NoReachableGrasp, SegmentationFailed
+from ditto_core.robot.grasp import GraspConfig, rank_grasps, sample_antipodal_grasps
+from ditto_core.robot.panda import Q_HOME, PandaKinematics
+from ditto_core.robot.plan import MotionPlan, PlanConfig, plan_motion
+from ditto_core.sim.execute import ExecConfig, execute_plan
+from ditto_core.sim.live import Q_UNFOLD, LiveScene
+from ditto_core.sim.render import Renderer
+from ditto_core.sim.scene import VIEWER_CAMERA
+from ditto_core.sim.success import TaskMonitor
+from ditto_core.sim.video import write_mp4
+
+__all__ = ["RunConfig", "run_on_robot", "live_object_mask", "kinematics"]
+
+Progress = Callable[[float, str], None]
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    execute: ExecConfig = field(default_factory=ExecConfig)
+    object_radius: float = 0.15  # metres around the warped object centre kept in the object mask
+    scene_max_depth: float = 2.0  # metres: farther points are ignored for collisions
+    video: bool = True
+    video_size: tuple[int, int] = (512, 384)  # multiples of 16 (H.264 macro blocks)
+    min_inliers_warn: int = 12  # fewer object inliers in the warp: a warning in the RUN document
+
+
+@functools.lru_cache(maxsize=1)
+def kinematics() -> PandaKinematics:
+    """The Pinocchio model of the arm (built once per process)."""
+    return PandaKinematics()
+
+
+def live_object_mask(depth: np.ndarray, K: object, warped: WarpedDocument, *, radius: float = 0.15) -> np.ndarray:
+    """(H, W) bool mask of the manipulated object in the live frame, from the warp and the live depth only.
+
+    Raises :class:`SegmentationFailed` when nothing stands on the table near the warped object centre.
+    """
+    from ditto_core.segment.tabletop import TabletopConfig, segment_tabletop
+
+    c = np.asarray(warped.T_cam_object[0], dtype=np.float64)[:3, 3]
+    uv = project_points(c[None], K)[0]  # type: ignore[arg-type]
+    tab = segment_tabletop(depth, K, TabletopConfig(min_area=1e-4))  # type: ignore[arg-type]
+    seg = tab.segment_at(float(uv[0]), float(uv[1]), radius=25) if np.all(np.isfinite(uv)) else None
+    base = seg.mask if seg is not None else tab.above
+    pts, pix = lift_depth(depth, K, base)  # type: ignore[arg-type]
+    keep = np.linalg.norm(pts - c, axis=1) < radius
+    if warped.object_box_live is not None:
+        x0, y0, x1, y1 = warped.object_box_live
+        m = 12  # pixels of slack around the re-detection box
+        keep &= (pix[:, 0] >= x0 - m) & (pix[:, 0] <= x1 + m) & (pix[:, 1] >= y0 - m) & (pix[:, 1] <= y1 + m)
+    mask = np.zeros(depth.shape, dtype=bool)
+    mask[pix[keep, 1], pix[keep, 0]] = True
+    if mask.sum() < 30:
+        raise SegmentationFailed(
+            f"no object found on the table within {radius * 100:.0f} cm of the warped object centre "
+            f"({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m (camera frame)"
+        )
+    return mask
+
+
+def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ T[:3, :3].T + T[:3, 3]
+
+
+def run_on_robot(
+    warped: WarpedDocument,
+    scene: LiveScene,
+    *,
+    out_dir: str | Path,
+    progress: Progress | None = None,
+    config: RunConfig | None = None,
+) -> RunDocument:
+    """Execute ``warped`` in ``scene`` on the simulated Panda; writes ``out_dir/result.json`` and ``run.mp4``.
+
+    Returns the RUN document (also when a phase fails: failures are outcomes, not exceptions).
+    """
+    cfg = config or RunConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    metrics: dict[str, float] = {}
+    warnings: list[str] = list(warped.warnings)
+
+    def report(f: float, s: str) -> None:
+        if progress is not None:
+            progress(float(min(max(f, 0.0), 1.0)), s)
+
+    na = PhaseOutcome(ok=False, reason="not attempted")
+    warp_phase = PhaseOutcome(ok=True)
+    inl = warped.object_match.get("inliers")
+    if inl is not None and inl < cfg.min_inliers_warn:
+        warnings.append(f"the warp rests on only {inl:.0f} object inliers")
+
+    def finish(
+        grasp: PhaseOutcome, motion: PhaseOutcome, task: PhaseOutcome, plan: MotionPlan | None, video: str | None
+    ) -> RunDocument:
+        doc = RunDocument(
+            task=scene.task,
+            seed=scene.seed,
+            success=task.ok,
+            phases=RunPhases(warp=warp_phase, grasp=grasp, motion=motion, task=task),
+            metrics=metrics,
+            grasp=None
+            if plan is None
+            else {
+                "T_base_ee": as_nested(plan.grasp_T_base_ee),
+                "width": plan.grasp_width,
+                "rank": float(plan.grasp_index),
+            },
+            video=video,
+            warnings=warnings,
+            timings=timings,
+        )
+        (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
+        return doc
+
+    # 1-2. perception and grasps (live observation only)
+    report(0.02, "object mask")
+    t0 = time.perf_counter()
+    rec = scene.recording
+    K = rec.intrinsics
+    depth = rec.depth(0)
+    T_bc = scene.T_base_cam
+    try:
+        mask = live_object_mask(depth, K, warped, radius=cfg.object_radius)
+        obj_cam, _ = lift_depth(depth, K, mask)
+        scene_cam, _ = lift_depth(depth, K, np.isfinite(depth) & (depth < cfg.scene_max_depth))
+        obj_b = _transform(T_bc, obj_cam)
+        scene_b = _transform(T_bc, scene_cam)
+        report(0.06, "grasp candidates")
+        grasps = sample_antipodal_grasps(obj_b, scene_b, viewpoint=T_bc[:3, 3], config=cfg.grasp)
+        hand_b = None if warped.hand_cam is None else _transform(T_bc, np.asarray(warped.hand_cam)[None])[0]
+        ranked = rank_grasps(grasps, hand_position=hand_b, config=cfg.grasp)
+    except DittoError as exc:
+        timings["grasp"] = time.perf_counter() - t0
+        return finish(PhaseOutcome(ok=False, reason=str(exc)), na, na, None, None)
+    timings["grasp"] = time.perf_counter() - t0
+    metrics["grasp_candidates"] = float(len(grasps))
+    metrics["object_points"] = float(len(obj_b))
+
+    # 3. reachability + motion plan
+    report(0.12, "IK and motion plan")
+    t0 = time.perf_counter()
+    T_bo = np.einsum("ij,tjk->tik", T_bc, warped.poses())
+    try:
+        plan = plan_motion(
+            kinematics(),
+            [g.T_frame_tcp for g in ranked],
+            grasp_widths=[g.width for g in ranked],
+            T_base_object=T_bo,
+            q_start=scene.sim.q_start,
+            q_via=np.stack([Q_UNFOLD, Q_HOME]),
+            config=cfg.plan,
+        )
+    except NoReachableGrasp as exc:
+        timings["plan"] = time.perf_counter() - t0
+        return finish(PhaseOutcome(ok=False, reason=str(exc)), na, na, None, None)
+    timings["plan"] = time.perf_counter() - t0
+    metrics["grasps_tried"] = float(plan.tried)
+    metrics["grasp_rank"] = float(plan.grasp_index)
+    if hand_b is not None:
+        metrics["grasp_hand_distance_m"] = float(np.linalg.norm(plan.grasp_T_base_ee[:3, 3] - hand_b))
+    metrics["trajectory_waypoints"] = float(len(plan.ee_path))
+
+    # 4. execution
+    report(0.2, "simulating")
+    import mujoco
+
+    model, data = scene.sim.compile()
+    monitor = TaskMonitor(scene.spec)
+    frames: list[np.ndarray] = []
+    renderer = Renderer(model, *cfg.video_size) if cfg.video else None
+
+    def on_frame() -> None:
+        monitor.update(model, data)
+        if renderer is not None:
+            frames.append(renderer.rgb(data, VIEWER_CAMERA))
+
+    obj_body = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, scene.spec.manipulated.name)}
+    t0 = time.perf_counter()
+    try:
+        res = execute_plan(
+            model,
+            data,
+            plan,
+            object_bodies=obj_body,
+            config=cfg.execute,
+            frame_cb=on_frame,
+            progress=lambda f, s: report(0.2 + 0.7 * f, s),
+        )
+    finally:
+        if renderer is not None:
+            renderer.close()
+    timings["simulate"] = time.perf_counter() - t0
+    metrics["sim_time_s"] = res.sim_time
+    metrics["physics_wall_s"] = res.wall_time_physics
+    metrics["render_wall_s"] = res.wall_time_render
+    metrics["real_time_factor"] = res.sim_time / max(res.wall_time_physics, 1e-9)
+    metrics["max_tracking_error_rad"] = res.max_tracking_error
+    metrics["finger_gap_m"] = res.finger_gap
+    if res.grasp_contacts:
+        warnings.append("finger contacts at the grasp: " + ", ".join(res.grasp_contacts))
+    video = None
+    if frames:
+        report(0.93, "writing video")
+        write_mp4(frames, out / "run.mp4", fps=cfg.execute.video_fps)
+        video = "run.mp4"
+    grasp_phase = PhaseOutcome(ok=res.grasp_ok, reason=res.grasp_reason)
+    if not res.grasp_ok:
+        if res.grasp_reason == "not attempted":  # blocked before reaching the object
+            return finish(grasp_phase, PhaseOutcome(ok=False, reason=res.motion_reason), na, plan, video)
+        return finish(grasp_phase, na, na, plan, video)
+    motion_phase = PhaseOutcome(ok=res.motion_ok, reason=res.motion_reason)
+    outcome = monitor.outcome(model, data)
+    metrics.update(outcome.metrics)
+    task_phase = PhaseOutcome(ok=outcome.ok, reason=outcome.reason)
+    report(1.0, "done")
+    return finish(grasp_phase, motion_phase, task_phase, plan, video)
