@@ -47,9 +47,7 @@ def flow_correspondences(
     points_a = np.stack([us, vs], axis=1).astype(np.float64)
     target = points_a + forward[vs, us].astype(np.float64)
     # The backward flow read bilinearly at the (sub-pixel) forward target must lead back to the source pixel.
-    map_u = target[:, 0].astype(np.float32).reshape(-1, 1)
-    map_v = target[:, 1].astype(np.float32).reshape(-1, 1)
-    back = cv2.remap(backward, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+    back = sample_bilinear(backward, target)
     fb_error = np.linalg.norm(target + back - points_a, axis=1)
     keep = inside(target, (h_a, w_a)) & (fb_error < fb_threshold)
     points_a, target, fb_error = points_a[keep], target[keep], fb_error[keep]
@@ -59,3 +57,15 @@ def flow_correspondences(
     points_b = (target + 0.5) * scale - 0.5  # pixel centres of the resized b back to b's pixels
     confidence = np.exp(-((fb_error / fb_threshold) ** 2))
     return Correspondences(points_a, points_b, confidence)
+
+
+def sample_bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, C) values of the (H, W, C) float32 ``field`` at (N, 2) (u, v) points, bilinear, borders replicated."""
+    n = len(points)
+    cols = 1024  # cv2.remap needs map sides below 32767, so lay the points out as rows of 1024
+    rows = max(1, -(-n // cols))
+    maps = np.zeros((rows * cols, 2), np.float32)
+    maps[:n] = points
+    maps = maps.reshape(rows, cols, 2)
+    out = cv2.remap(field, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(rows * cols, -1)[:n]

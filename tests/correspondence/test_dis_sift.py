@@ -108,3 +108,23 @@ def test_sift_handles_40_degree_rotation(rotated_pair: Pair) -> None:
 def test_sift_config_errors() -> None:
     with pytest.raises(InvalidConfig, match="ratio"):
         SiftConfig(ratio=1.5)
+
+
+def test_sample_bilinear_handles_many_points() -> None:
+    from ditto_core.correspondence._flow import sample_bilinear
+
+    rng = np.random.default_rng(0)
+    field = rng.uniform(-1, 1, (50, 60, 2)).astype(np.float32)
+    pts = np.random.default_rng(1).uniform([0, 0], [59, 49], size=(70_000, 2))
+    out = sample_bilinear(field, pts)
+    u0, v0 = np.floor(pts).astype(int).T
+    fu, fv = (pts - np.floor(pts)).T
+    u1, v1 = np.minimum(u0 + 1, 59), np.minimum(v0 + 1, 49)
+    expected = (
+        field[v0, u0] * ((1 - fu) * (1 - fv))[:, None]
+        + field[v0, u1] * (fu * (1 - fv))[:, None]
+        + field[v1, u0] * ((1 - fu) * fv)[:, None]
+        + field[v1, u1] * (fu * fv)[:, None]
+    )
+    # OpenCV quantises the interpolation weights to 1/32: an error of at most ~|neighbour difference| / 32.
+    assert out.shape == (70_000, 2) and np.abs(out - expected).max() < 2.0 / 32 + 1e-3
