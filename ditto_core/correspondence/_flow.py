@@ -64,8 +64,8 @@ def sample_bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:
     n = len(points)
     cols = 1024  # cv2.remap needs map sides below 32767, so lay the points out as rows of 1024
     rows = max(1, -(-n // cols))
-    maps = np.zeros((rows * cols, 2), np.float32)
-    maps[:n] = points
-    maps = maps.reshape(rows, cols, 2)
+    flat = np.zeros((rows * cols, 2), np.float32)
+    flat[:n] = points
+    maps = flat.reshape(rows, cols, 2)
     out = cv2.remap(field, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return out.reshape(rows * cols, -1)[:n]
