@@ -54,3 +54,12 @@ def test_get_method_rejects_unknown_options() -> None:
 
 def test_method_options() -> None:
     assert method_options("dis") == ("preset", "fb_threshold", "stride", "max_points", "seed")
+
+
+def test_timing_script_runs(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    from ditto_core.correspondence.timing import main
+
+    monkeypatch.delenv("DITTO_RAFT_WEIGHTS", raising=False)
+    assert main(["--methods", "dis", "raft", "--runs", "1", "--size", "160x120"]) == 0
+    out = capsys.readouterr().out
+    assert "| dis |" in out and "| raft | - | - | - | - | skipped: RAFT needs a local weight file" in out
