@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ditto_core.camera import Intrinsics, lift_depth, valid_depth
+from ditto_core.camera import Intrinsics, lift_depth, lift_pixels, project_points, valid_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording, TimeSteps
 from ditto_core.segment.hands import HandConfig, HandDetector, HandSource
@@ -122,6 +122,7 @@ class _Track:
     poses: list[np.ndarray] = field(default_factory=list)
     inliers: list[int] = field(default_factory=list)
     hand_distance: list[float] = field(default_factory=list)
+    hand_motion: list[float] = field(default_factory=list)  # px, hand flow not explained by the object's motion
     displacement: list[float] = field(default_factory=list)
     vis: np.ndarray | None = None
     ref_depth: np.ndarray | None = None  # (H, W) depth of a static (last-frame) track's pixels
@@ -258,8 +259,11 @@ def segment_recording(
         hands: list[np.ndarray] = [np.packbits(hand0.mask)]
         hand_src: list[HandSource] = [hand0.source]
         hp0 = _hand_points(hand0.mask, depth0, K, rng) if hand0.present else np.zeros((0, 3))
+        hand_centre = [_centre(hp0)]
         for tr in tracks:
             tr.hand_distance.append(_distance(hp0, tr.sample))
+            tr.hand_motion.append(float("nan"))
+        prev_hand = hand0.mask
         prev_rgb, prev_depth = rgb0, depth0
         for t in range(1, n):
             report(0.05 + 0.75 * t / n, f"tracking frame {t}/{n - 1}")
@@ -272,6 +276,7 @@ def segment_recording(
             for tr in tracks:
                 assert tr.vis is not None
                 step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng)
+                tr.hand_motion.append(_hand_motion(fl[0], prev_hand, tr.vis, prev_depth, step.T, K, rng))
                 T = step.T @ tr.poses[-1] if step.ok else tr.poses[-1]
                 tr.poses.append(T)
                 tr.inliers.append(step.inliers)
@@ -286,12 +291,13 @@ def segment_recording(
             hands.append(np.packbits(hand.mask))
             hand_src.append(hand.source)
             hp = _hand_points(hand.mask, depth, K, rng) if hand.present else np.zeros((0, 3))
+            hand_centre.append(_centre(hp))
             for tr, (sil, zb, veto) in zip(tracks, rendered, strict=True):
                 tr.vis = visible_mask(sil, zb, depth, hand.mask | veto, cfg.propagate)
                 cur = tr.points_at(t, "sample")
                 tr.displacement.append(float(np.max(np.linalg.norm(cur - tr.sample, axis=1))))
                 tr.hand_distance.append(_distance(hp, cur))
-            prev_rgb, prev_depth = rgb, depth
+            prev_rgb, prev_depth, prev_hand = rgb, depth, hand.mask
     finally:
         detector.close()
 
@@ -307,7 +313,12 @@ def segment_recording(
     object_source = "prompt" if obj.source == "prompt-object" else "auto"
 
     # 4. timing
-    timing = estimate_time_steps(np.asarray(obj.hand_distance), np.asarray(obj.displacement), cfg.timing)
+    timing = estimate_time_steps(
+        np.asarray(obj.hand_distance),
+        np.asarray(obj.displacement),
+        cfg.timing,
+        hand_motion=np.asarray(obj.hand_motion),
+    )
     ts = timing.time_steps
     if ts.t_start is None and timing.source["t_start"] != "user":
         warnings.append("the manipulated object never moved: no t_start/t_stop estimated")
@@ -442,6 +453,51 @@ def segment_recording(
         object_motion=[np.asarray(T) for T in obj.poses],
     )
     return SegmentationResult(masks=masks, time_steps=ts, report=rep)
+
+
+def _hand_motion(
+    flow: np.ndarray,
+    hand: np.ndarray,
+    vis: np.ndarray,
+    depth: np.ndarray,
+    M: np.ndarray,
+    K: Intrinsics,
+    rng: np.random.Generator,
+    ring: int = 31,
+) -> float:
+    """Median px of the hand's flow near an object that the object's rigid step ``M`` does not explain.
+
+    Near zero while the hand holds the object (they move as one), large once it lets go and retracts.
+    NaN when no hand pixel with depth is near the object.
+    """
+    if not hand.any() or not vis.any():
+        return float("nan")
+    near = cv2.dilate(vis.astype(np.uint8), np.ones((ring, ring), np.uint8)).astype(bool)
+    vs, us = np.nonzero(hand & near & valid_depth(depth))
+    if us.size < 10:
+        return float("nan")
+    if us.size > 400:
+        sel = rng.choice(us.size, 400, replace=False)
+        vs, us = vs[sel], us[sel]
+    uv = np.stack([us, vs], axis=1).astype(np.float64)
+    X = lift_pixels(uv, depth[vs, us], K)
+    pred = project_points(X @ M[:3, :3].T + M[:3, 3], K)
+    actual = uv + flow[vs, us].astype(np.float64)
+    return float(np.nanmedian(np.linalg.norm(actual - pred, axis=1)))
+
+
+def _centre(points: np.ndarray) -> np.ndarray:
+    """(3,) median of (N, 3) points, NaN when empty."""
+    return np.median(points, axis=0) if points.shape[0] else np.full(3, np.nan)
+
+
+def _hand_in_object(tr: _Track, hand_centre: list[np.ndarray]) -> np.ndarray:
+    """(N, 3) the hand centre in the object's first-frame coordinates per frame (constant while held)."""
+    out = np.full((len(hand_centre), 3), np.nan)
+    for t, h in enumerate(hand_centre):
+        T = tr.poses[t]
+        out[t] = T[:3, :3].T @ (h - T[:3, 3])
+    return out
 
 
 def _distance(hand_points: np.ndarray, points: np.ndarray) -> float:

@@ -2,9 +2,10 @@
 
 Semantics of the DITTO dataset's ``time_steps.yaml``: ``t_start`` is the frame where the hand is in
 contact with the manipulated object (the trajectory starts there), ``t_stop`` the frame of release.
-Here ``t_start`` is the start of the hand-contact run that leads into the object's motion onset,
-and ``t_stop`` the first frame after the motion ends where the hand has left (its distance grows)
-or, failing that, the motion's end. User overrides win over both.
+Here ``t_start`` is the frame where the hand stops moving relative to the object before its motion
+onset (it has closed on it), and ``t_stop`` the last frame before the hand moves relative to the
+object again (it lets go); without that flow cue, the hand-contact run leading into the motion onset
+and the first frame after the motion where the hand has left. User overrides win over both.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class TimingConfig:
     speed_threshold: float = 0.0015  # m per frame: slower counts as resting
     rest_frames: int = 3  # the object rests once it is this many frames below the speed threshold
     max_lead: int = 6  # frames: contact may start at most this long before the motion onset
+    hand_flow: float = 1.0  # px per frame of hand motion relative to the object that means "not holding"
     t_start_override: int | None = None  # user's t_start (wins)
     t_stop_override: int | None = None  # user's t_stop (wins)
 
@@ -56,8 +58,14 @@ def estimate_time_steps(
     hand_distance: np.ndarray,
     displacement: np.ndarray,
     config: TimingConfig | None = None,
+    *,
+    hand_motion: np.ndarray | None = None,
 ) -> TimingEstimate:
     """Estimate ``t_start``/``t_stop``.
+
+    ``hand_motion`` (px per frame, the hand's flow that the object's rigid motion does not explain)
+    is near zero while the hand holds the object and jumps when the hand arrives or lets go; where
+    it is given it refines both frames.
 
     Args:
         hand_distance: (N,) metres, minimal 3D distance between hand and object points per frame;
@@ -65,6 +73,7 @@ def estimate_time_steps(
         displacement: (N,) metres, how far the object has moved from its first-frame pose (the
             largest displacement of its model points).
         config: thresholds and user overrides.
+        hand_motion: (N,) px, optional, NaN where unknown; entry t is the motion from frame t-1 to t.
 
     Returns:
         A :class:`TimingEstimate`; ``t_start``/``t_stop`` are None when the object never moves.
@@ -107,6 +116,17 @@ def estimate_time_steps(
         t_stop = int(max(t_stop, end))
         if t_stop >= n:
             t_stop = n - 1
+        if hand_motion is not None:  # the sharper cue: the hand moving relative to the object (flow)
+            rel = np.asarray(hand_motion, dtype=np.float64)
+            moving = np.nan_to_num(rel, nan=0.0) > cfg.hand_flow
+            before = [j for j in range(1, onset + 1) if moving[j]]
+            if before and before[-1] >= onset - 3 * cfg.max_lead:
+                t_start = min(before[-1] + 1, onset)
+            for j in range(onset + 1, n):
+                nxt_ok = j + 1 >= n or moving[j + 1] or not np.isfinite(rel[j + 1])
+                if moving[j] and nxt_ok:
+                    t_stop = j - 1
+                    break
     src = {"t_start": "auto" if t_start is not None else "none", "t_stop": "auto" if t_stop is not None else "none"}
     if cfg.t_start_override is not None:
         t_start, src["t_start"] = int(cfg.t_start_override), "user"
