@@ -83,7 +83,7 @@ def worker(args: argparse.Namespace) -> int:
         "-n",
         name,
         "-Q",
-        "ditto",
+        settings.celery_queue,
     ]
     app.worker_main(argv)
     return 0

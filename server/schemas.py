@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -32,6 +32,7 @@ __all__ = [
 ]
 
 MaskKindName = Literal["object", "secondary", "hand"]
+FrameIndex = Annotated[int, Field(ge=0, le=2**62)]
 
 
 class _Public(BaseModel):
@@ -66,8 +67,8 @@ class DemoUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str | None = Field(default=None, min_length=1, max_length=200)
     task: str | None = Field(default=None, max_length=100)
-    t_start: int | None = Field(default=None, ge=0)
-    t_stop: int | None = Field(default=None, ge=0)
+    t_start: int | None = Field(default=None, ge=0, le=2**62)
+    t_stop: int | None = Field(default=None, ge=0, le=2**62)
 
 
 class MaskInfo(_Public):
@@ -94,7 +95,7 @@ class PointPrompt(BaseModel):
     """A click on frame ``frame``: pixel (x, y), positive or negative, for one mask kind."""
 
     model_config = ConfigDict(extra="forbid")
-    frame: int = Field(ge=0)
+    frame: int = Field(ge=0, le=2**62)
     kind: Literal["object", "secondary"] = "object"
     x: float = Field(ge=0)
     y: float = Field(ge=0)
@@ -103,7 +104,7 @@ class PointPrompt(BaseModel):
 
 class BoxPrompt(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    frame: int = Field(ge=0)
+    frame: int = Field(ge=0, le=2**62)
     kind: Literal["object", "secondary"] = "object"
     box: list[float] = Field(min_length=4, max_length=4, description="x0, y0, x1, y1 pixels")
 
@@ -112,7 +113,9 @@ class SegmentRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     points: list[PointPrompt] = Field(default_factory=list)
     boxes: list[BoxPrompt] = Field(default_factory=list)
-    frames: list[int] | None = Field(default=None, description="only write masks of these frames (all if omitted)")
+    frames: list[Annotated[int, Field(ge=0, le=2**62)]] | None = Field(
+        default=None, description="only write masks of these frames (all if omitted)"
+    )
     options: dict[str, Any] = Field(default_factory=dict, description="fields of ditto_core.segment's config")
 
 
@@ -157,7 +160,7 @@ class LivePublic(_Public):
 
 class WarpRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    live_id: int
+    live_id: int = Field(ge=0, le=2**62)
     method: str = Field(default="xfeat", max_length=64, description="correspondence spec, e.g. xfeat, xfeat+detect")
     live_frame: int = Field(default=0, ge=0)
     options: dict[str, Any] = Field(default_factory=dict, description="fields of ditto_core.warp.WarpConfig")
@@ -166,7 +169,7 @@ class WarpRequest(BaseModel):
 class WarpPublic(_Public):
     id: int
     trajectory_id: int
-    live_id: int
+    live_id: int = Field(ge=0, le=2**62)
     method: str
     config: dict[str, Any]
     document: dict[str, Any] = Field(description="the WARPED document (ditto_core.documents.WarpedDocument)")
@@ -175,7 +178,7 @@ class WarpPublic(_Public):
 
 class RunCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    warp_id: int
+    warp_id: int = Field(ge=0, le=2**62)
 
 
 class RunPublic(_Public):

@@ -41,6 +41,7 @@ class Settings(BaseSettings):
     job_backend: Literal["pool", "celery"] = "pool"
     workers: int = Field(default=2, ge=1, description="processes of the embedded pool")
     celery_broker_url: str = "redis://127.0.0.1:6379/0"
+    celery_queue: str = "ditto"
     cancel_grace_s: float = Field(
         default=3.0, description="a running job that ignores cancellation is killed after this"
     )

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Query, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
@@ -17,7 +17,26 @@ from server.settings import Settings
 from storage.blobs import BlobStore
 from storage.db import Database
 
-__all__ = ["AppState", "StateDep", "SettingsDep", "SessionDep", "BlobsDep", "BackendDep", "require_token"]
+__all__ = [
+    "Id",
+    "Index",
+    "Offset",
+    "Limit",
+    "AppState",
+    "StateDep",
+    "SettingsDep",
+    "SessionDep",
+    "BlobsDep",
+    "BackendDep",
+    "require_token",
+]
+
+
+MAX_ID = 2**62  # ids and indices beyond this cannot be stored in a 64-bit integer column anyway
+Id = Annotated[int, Path(ge=0, le=MAX_ID)]
+Index = Annotated[int, Path(ge=0, le=MAX_ID, description="frame index")]
+Offset = Annotated[int, Query(ge=0, le=MAX_ID)]
+Limit = Annotated[int, Query(ge=1, le=1000)]
 
 
 @dataclass

@@ -32,7 +32,7 @@ def make_celery(settings: Settings) -> Celery:
         task_ignore_result=True,
         broker_connection_retry_on_startup=True,
         worker_hijack_root_logger=False,
-        task_default_queue="ditto",
+        task_default_queue=settings.celery_queue,
     )
 
     @app.task(name=TASK_NAME, bind=True)  # type: ignore[untyped-decorator]
@@ -57,7 +57,7 @@ class CeleryBackend:
         pass
 
     def submit(self, job_id: int) -> None:
-        self.app.send_task(TASK_NAME, args=[int(job_id)], queue="ditto")
+        self.app.send_task(TASK_NAME, args=[int(job_id)], queue=self.settings.celery_queue)
 
     def cancel(self, job_id: int) -> None:
         """Cooperative: the worker sees ``cancel_requested`` at its next progress report."""

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from server import schemas
-from server.api.deps import BackendDep, BlobsDep, SessionDep, StateDep
+from server.api.deps import BackendDep, BlobsDep, Id, Index, Limit, Offset, SessionDep, StateDep
 from server.api.routes._blobs import IMAGE_RESPONSES, blob_response
 from server.errors import PayloadTooLarge, RequestInvalid, UnsupportedMediaType
 from server.services import demos as svc
@@ -69,55 +69,55 @@ async def upload_demo(request: Request, state: StateDep) -> schemas.DemoPublic:
 
 
 @router.get("", response_model=list[schemas.DemoPublic])
-def list_demos(session: SessionDep, offset: int = 0, limit: int = 100) -> list[schemas.DemoPublic]:
+def list_demos(session: SessionDep, offset: Offset = 0, limit: Limit = 100) -> list[schemas.DemoPublic]:
     return svc.list_demos(session, offset=max(offset, 0), limit=min(max(limit, 1), 1000))
 
 
 @router.get("/{demo_id}", response_model=schemas.DemoPublic)
-def get_demo(demo_id: int, session: SessionDep) -> schemas.DemoPublic:
+def get_demo(demo_id: Id, session: SessionDep) -> schemas.DemoPublic:
     return svc.demo_public(session, svc.get_demo(session, demo_id))
 
 
 @router.patch("/{demo_id}", response_model=schemas.DemoPublic)
-def update_demo(demo_id: int, update: schemas.DemoUpdate, session: SessionDep) -> schemas.DemoPublic:
+def update_demo(demo_id: Id, update: schemas.DemoUpdate, session: SessionDep) -> schemas.DemoPublic:
     return svc.demo_public(session, svc.update_demo(session, demo_id, update))
 
 
 @router.delete("/{demo_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_demo(demo_id: int, session: SessionDep) -> Response:
+def delete_demo(demo_id: Id, session: SessionDep) -> Response:
     svc.delete_demo(session, demo_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.get("/{demo_id}/frames", response_model=list[schemas.FramePublic])
-def list_frames(demo_id: int, session: SessionDep) -> list[schemas.FramePublic]:
+def list_frames(demo_id: Id, session: SessionDep) -> list[schemas.FramePublic]:
     return svc.frames_public(session, demo_id)
 
 
 @router.get("/{demo_id}/frames/{index}/rgb", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def frame_rgb(demo_id: int, index: int, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+def frame_rgb(demo_id: Id, index: Index, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
     return blob_response(request, blobs, svc.get_frame(session, demo_id, index).rgb_sha, "image/png")
 
 
 @router.get("/{demo_id}/frames/{index}/depth", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def frame_depth(demo_id: int, index: int, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+def frame_depth(demo_id: Id, index: Index, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
     """16-bit PNG, millimetres (``X-Depth-Scale`` metres per unit), 0 = invalid."""
     sha = svc.get_frame(session, demo_id, index).depth_sha
     return blob_response(request, blobs, sha, "image/png", headers={"X-Depth-Scale": str(DEPTH_SCALE_M)})
 
 
 @router.get("/{demo_id}/frames/{index}/thumbnail", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def frame_thumbnail(demo_id: int, index: int, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+def frame_thumbnail(demo_id: Id, index: Index, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
     return blob_response(request, blobs, svc.get_frame(session, demo_id, index).thumb_sha, "image/jpeg")
 
 
 @router.patch("/{demo_id}/frames/{index}", response_model=schemas.FramePublic)
-def update_frame(demo_id: int, index: int, update: schemas.FrameUpdate, session: SessionDep) -> schemas.FramePublic:
+def update_frame(demo_id: Id, index: Index, update: schemas.FrameUpdate, session: SessionDep) -> schemas.FramePublic:
     return svc.set_frame_bad(session, demo_id, index, bad=update.bad)
 
 
 @router.get("/{demo_id}/frames/{index}/masks/{kind}", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def get_mask(demo_id: int, index: int, kind: str, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+def get_mask(demo_id: Id, index: Index, kind: str, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
     """8-bit PNG, 255 inside; header ``X-Mask-Source``: auto|prompt|imported|edited."""
     m = svc.get_mask(session, demo_id, index, kind)
     return blob_response(request, blobs, m.sha, "image/png", immutable=False, headers={"X-Mask-Source": m.source})
@@ -129,7 +129,7 @@ MASK_BODY = {
 
 
 @router.put("/{demo_id}/frames/{index}/masks/{kind}", response_model=schemas.FramePublic, openapi_extra=MASK_BODY)
-async def put_mask(demo_id: int, index: int, kind: str, request: Request, state: StateDep) -> schemas.FramePublic:
+async def put_mask(demo_id: Id, index: Index, kind: str, request: Request, state: StateDep) -> schemas.FramePublic:
     """Replace a mask with an edited one: body is a PNG (non-zero = inside) of the frame's size."""
     ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if ctype != "image/png":
@@ -155,13 +155,13 @@ async def put_mask(demo_id: int, index: int, kind: str, request: Request, state:
 
 
 @router.delete("/{demo_id}/frames/{index}/masks/{kind}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_mask(demo_id: int, index: int, kind: str, session: SessionDep) -> Response:
+def delete_mask(demo_id: Id, index: Index, kind: str, session: SessionDep) -> Response:
     svc.delete_mask(session, demo_id, index, kind)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
 @router.post("/{demo_id}/segment", status_code=status.HTTP_202_ACCEPTED, response_model=schemas.JobPublic)
-def segment(demo_id: int, body: schemas.SegmentRequest, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
+def segment(demo_id: Id, body: schemas.SegmentRequest, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
     demo = svc.get_demo(session, demo_id)
     for frame in [p.frame for p in body.points] + [b.frame for b in body.boxes]:
         if frame >= demo.num_frames:
@@ -172,7 +172,7 @@ def segment(demo_id: int, body: schemas.SegmentRequest, session: SessionDep, bac
 
 @router.post("/{demo_id}/extract", status_code=status.HTTP_202_ACCEPTED, response_model=schemas.JobPublic)
 def extract(
-    demo_id: int, session: SessionDep, backend: BackendDep, body: schemas.ExtractRequest | None = None
+    demo_id: Id, session: SessionDep, backend: BackendDep, body: schemas.ExtractRequest | None = None
 ) -> schemas.JobPublic:
     svc.get_demo(session, demo_id)
     body = body or schemas.ExtractRequest()
@@ -181,7 +181,7 @@ def extract(
 
 
 @router.get("/{demo_id}/trajectories", response_model=list[schemas.TrajectoryPublic])
-def list_trajectories(demo_id: int, session: SessionDep) -> list[schemas.TrajectoryPublic]:
+def list_trajectories(demo_id: Id, session: SessionDep) -> list[schemas.TrajectoryPublic]:
     from server.services import results
 
     svc.get_demo(session, demo_id)

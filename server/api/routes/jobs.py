@@ -11,7 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from server import schemas
-from server.api.deps import BackendDep, SessionDep, StateDep
+from server.api.deps import BackendDep, Id, Limit, SessionDep, StateDep
 from server.services import jobs as svc
 from storage.models import JobKind, JobStatus
 
@@ -20,13 +20,13 @@ router = APIRouter(prefix="/jobs", tags=["jobs"])
 
 @router.get("", response_model=list[schemas.JobPublic])
 def list_jobs(
-    session: SessionDep, status: JobStatus | None = None, kind: JobKind | None = None, limit: int = 100
+    session: SessionDep, status: JobStatus | None = None, kind: JobKind | None = None, limit: Limit = 100
 ) -> list[schemas.JobPublic]:
     return [svc.job_public(j) for j in svc.list_jobs(session, status=status, kind=kind, limit=min(max(limit, 1), 1000))]
 
 
 @router.get("/{job_id}", response_model=schemas.JobPublic)
-def get_job(job_id: int, session: SessionDep) -> schemas.JobPublic:
+def get_job(job_id: Id, session: SessionDep) -> schemas.JobPublic:
     return svc.job_public(svc.get_job(session, job_id))
 
 
@@ -37,7 +37,7 @@ def get_job(job_id: int, session: SessionDep) -> schemas.JobPublic:
         200: {"content": {"text/event-stream": {}}, "description": "`job` events until the job finishes, then `end`"}
     },
 )
-async def job_events(job_id: int, request: Request, state: StateDep) -> StreamingResponse:
+async def job_events(job_id: Id, request: Request, state: StateDep) -> StreamingResponse:
     """Server-sent events: ``event: job`` with the Job JSON on every change, ``event: end`` when finished."""
 
     def _read() -> schemas.JobPublic:
@@ -72,12 +72,12 @@ async def job_events(job_id: int, request: Request, state: StateDep) -> Streamin
 
 
 @router.post("/{job_id}/cancel", response_model=schemas.JobPublic)
-def cancel_job(job_id: int, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
+def cancel_job(job_id: Id, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
     """Queued jobs are cancelled at once; running ones stop at their next progress report (status stays
     ``running`` with stage ``cancelling`` until then)."""
     return svc.job_public(svc.cancel_job(session, job_id, backend=backend))
 
 
 @router.post("/{job_id}/retry", status_code=status.HTTP_202_ACCEPTED, response_model=schemas.JobPublic)
-def retry_job(job_id: int, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
+def retry_job(job_id: Id, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
     return svc.job_public(svc.retry_job(session, job_id, backend=backend))

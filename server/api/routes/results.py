@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from pydantic import ValidationError
 
 from server import schemas
-from server.api.deps import BackendDep, BlobsDep, SessionDep, StateDep
+from server.api.deps import BackendDep, BlobsDep, Id, SessionDep, StateDep
 from server.api.routes._blobs import IMAGE_RESPONSES, blob_response
 from server.api.routes.demos import ERRORS
 from server.errors import NotFound, PayloadTooLarge, UnsupportedMediaType
@@ -25,12 +25,12 @@ router = APIRouter(tags=["results"])
 
 
 @router.get("/trajectories/{traj_id}", response_model=schemas.TrajectoryPublic)
-def get_trajectory(traj_id: int, session: SessionDep) -> schemas.TrajectoryPublic:
+def get_trajectory(traj_id: Id, session: SessionDep) -> schemas.TrajectoryPublic:
     return svc.trajectory_public(svc.get_trajectory(session, traj_id))
 
 
 @router.post("/trajectories/{traj_id}/warp", status_code=status.HTTP_202_ACCEPTED, response_model=schemas.JobPublic)
-def warp(traj_id: int, body: schemas.WarpRequest, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
+def warp(traj_id: Id, body: schemas.WarpRequest, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
     return jobs_svc.job_public(svc.start_warp(session, traj_id, body, backend=backend))
 
 
@@ -102,12 +102,12 @@ def list_live(session: SessionDep) -> list[schemas.LivePublic]:
 
 
 @router.get("/live/{live_id}", response_model=schemas.LivePublic)
-def get_live(live_id: int, session: SessionDep) -> schemas.LivePublic:
+def get_live(live_id: Id, session: SessionDep) -> schemas.LivePublic:
     return svc.live_public(svc.get_live(session, live_id))
 
 
 @router.get("/live/{live_id}/{what}", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def live_image(live_id: int, what: str, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+def live_image(live_id: Id, what: str, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
     """``rgb`` (PNG), ``depth`` (16-bit PNG, mm) or ``thumbnail`` (JPEG) of the live observation."""
     live = svc.get_live(session, live_id)
     if what == "rgb":
@@ -120,7 +120,7 @@ def live_image(live_id: int, what: str, request: Request, session: SessionDep, b
 
 
 @router.delete("/live/{live_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_live(live_id: int, session: SessionDep) -> Response:
+def delete_live(live_id: Id, session: SessionDep) -> Response:
     from storage.gc import schedule_gc
 
     live = svc.get_live(session, live_id)
@@ -132,7 +132,7 @@ def delete_live(live_id: int, session: SessionDep) -> Response:
 
 
 @router.get("/warps/{warp_id}", response_model=schemas.WarpPublic)
-def get_warp(warp_id: int, session: SessionDep) -> schemas.WarpPublic:
+def get_warp(warp_id: Id, session: SessionDep) -> schemas.WarpPublic:
     return svc.warp_public(svc.get_warp(session, warp_id))
 
 
@@ -147,12 +147,12 @@ def list_runs(session: SessionDep) -> list[schemas.RunPublic]:
 
 
 @router.get("/runs/{run_id}", response_model=schemas.RunPublic)
-def get_run(run_id: int, session: SessionDep) -> schemas.RunPublic:
+def get_run(run_id: Id, session: SessionDep) -> schemas.RunPublic:
     return svc.run_public(svc.get_run(session, run_id))
 
 
 @router.get("/runs/{run_id}/video", response_class=Response, responses={200: {"content": {"video/mp4": {}}}, 404: {}})
-def run_video(run_id: int, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+def run_video(run_id: Id, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
     run = svc.get_run(session, run_id)
     if not run.video_sha or not blobs.exists(run.video_sha):
         raise NotFound(f"run {run_id} has no video")
