@@ -144,10 +144,19 @@ class _Viewer:
         self._plan: np.ndarray | None = None
         self._T_cam_base = np.eye(4)
         self._warp_doc: dict[str, Any] = {}
+        self._aimed = False
         self._robot: PandaModel | None = None
         server.scene.set_up_direction("-y")
         self._build_gui()
         self.reload_lists()
+        server.on_client_connect(self._on_connect)
+
+    def _on_connect(self, _client: Any) -> None:
+        """A browser opened the viewer: pick up demos, trajectories and warps stored since."""
+        try:
+            self.reload_lists()
+        except Exception:  # never let a database hiccup kill viser's connection handler
+            log.exception("viewer: reloading the lists failed")
 
     # ---------------------------------------------------------------- scene bookkeeping --------
     def _add(self, name: str, make: Callable[[], Any]) -> Any:
@@ -245,8 +254,10 @@ class _Viewer:
         with self.lock, self.db.read() as s:
             demos = s.execute(select(Demo.id, Demo.name).order_by(Demo.id)).all()
         options = [f"{i}: {n}" for i, n in demos]
-        if self.sel.demo_id is None and demos:
-            self.sel.demo_id = demos[-1][0]
+        if demos and self.sel.demo_id not in [i for i, _ in demos]:
+            self.sel.demo_id, self.sel.trajectory_id = demos[-1][0], None
+        if not demos:
+            self.sel.demo_id = None
         current = next((o for o in options if _id(o) == self.sel.demo_id), options[-1] if options else NONE)
         self._set_options(self.g_demo, options, current)
         if self.sel.demo_id is not None:
@@ -475,11 +486,24 @@ class _Viewer:
                 return
             pts, cols, _, _ = self._frame_cloud(self.sel.demo_id, index)
             pts, cols = _subsample(pts, cols)
+            self._aim_camera(pts)
             self._add(
                 "/demo/cloud",
                 lambda: self.server.scene.add_point_cloud("/demo/cloud", pts, cols, point_size=0.003),
             )
             self._update_status()
+
+    def _aim_camera(self, points: np.ndarray, *, force: bool = False) -> None:
+        """Look at the cloud from just behind the recording camera (OpenCV: +z forward, -y up)."""
+        if len(points) == 0 or (self._aimed and not force):
+            return
+        self._aimed = True
+        target = np.median(points, axis=0)
+        eye = np.array([0.0, -0.15, -0.25])
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = eye, target, (0.0, -1.0, 0.0)
+        for client in self.server.get_clients().values():
+            client.camera.position, client.camera.look_at, client.camera.up_direction = eye, target, (0.0, -1.0, 0.0)
 
     def _update_status(self) -> None:
         if self.sel.demo_id is None:
@@ -537,6 +561,7 @@ class _Viewer:
                 depth = decode_depth(self.blobs.read(depth_sha))
                 pts, uv = lift_depth(depth, K)
                 pts, cols = _subsample(pts, rgb[uv[:, 1], uv[:, 0]])
+                self._aim_camera(pts, force=True)
                 self._add("/live/cloud", lambda: scene.add_point_cloud("/live/cloud", pts, cols, point_size=0.003))
             self._warp_doc = doc
             paths = {

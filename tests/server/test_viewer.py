@@ -72,6 +72,11 @@ def _traj_doc(frames: list[int]) -> dict:
 
 @pytest.fixture
 def stored(tmp_path: Path) -> tuple[Settings, dict[str, int]]:
+    return make_stored(tmp_path)
+
+
+def make_stored(tmp_path: Path) -> tuple[Settings, dict[str, int]]:
+    """A database with one 4-frame demo (object masks), a trajectory, a simulated live scene and a warp."""
     settings = Settings(data_dir=tmp_path / "data", sample_demo=False, viewer=False, blob_fsync=False)
     db = Database(settings.resolved_database_url)
     db.migrate()

@@ -93,14 +93,15 @@ export async function renderDemoPage(root, crumbs, demoId) {
   const head = h(
     "section",
     { class: "card demo-head" },
-    h("div", { class: "title-row" }, h("h1", {}, demo.name || `Demo ${demo.id}`), demo.task ? h("span", { class: "pill" }, demo.task) : null),
+    h("div", { class: "title-row" }, h("h1", {}, demo.name || `Demo ${demo.id}`), demo.task ? h("span", { class: "pill" }, demo.task) : null,
     h(
-      "p",
+      "span",
       { class: "muted" },
       `${frameCount(demo)} frames · ${W}×${H} px`,
       demo.layout ? ` · layout ${demo.layout}` : "",
       intr.fx ? ` · fx ${Number(intr.fx).toFixed(1)} fy ${Number(intr.fy).toFixed(1)}` : "",
     ),
+    h("span", { class: "spacer" }),
     h(
       "div",
       { class: "timing" },
@@ -112,11 +113,13 @@ export async function renderDemoPage(root, crumbs, demoId) {
       setFromCurrent(tStop),
       saveTimes,
     ),
+    ),
   );
 
   // ---- large view ---------------------------------------------------------------------------
   const canvas = h("canvas", { class: "large-view", "data-testid": "large-view", width: W, height: H });
   const ctx = canvas.getContext("2d");
+  canvas.style.maxWidth = `${Math.round((340 * W) / H)}px`; // at most 340 px tall, aspect kept
   const frameInfo = h("div", { class: "frame-info" });
   const overlayToggles = MASK_KINDS.map((kind) => {
     const cb = h("input", { type: "checkbox", checked: true, "data-testid": `overlay-${kind}` });
@@ -192,12 +195,14 @@ export async function renderDemoPage(root, crumbs, demoId) {
     }
     const kinds = frameMaskKinds(f);
     frameInfo.replaceChildren(
+      ...[
       h("strong", {}, `Frame ${i}`),
       ` / ${frames.length - 1}`,
       f && f.bad ? h("span", { class: "pill bad" }, "bad") : h("span", { class: "pill good" }, "good"),
       state.sampled.has(i) ? h("span", { class: "pill sampled" }, "sampled") : null,
       h("span", { class: "muted" }, kinds.length ? ` masks: ${kinds.join(", ")}` : " no masks"),
       h("span", { class: "muted hint" }, " ←/→ move · b bad/good · click the image to add a prompt"),
+      ].filter(Boolean),
     );
   }
 
@@ -372,8 +377,12 @@ export async function renderDemoPage(root, crumbs, demoId) {
     state.current = j;
     if (tiles.get(prev)) decorate(tiles.get(prev), prev);
     if (tiles.get(j)) {
-      decorate(tiles.get(j), j);
-      tiles.get(j).scrollIntoView({ block: "nearest", inline: "nearest" });
+      const tile = tiles.get(j);
+      decorate(tile, j);
+      // Keep the tile in view inside the strip without scrolling the page.
+      const left = tile.offsetLeft - strip.offsetLeft;
+      if (left < strip.scrollLeft) strip.scrollLeft = left - 8;
+      else if (left + tile.offsetWidth > strip.scrollLeft + strip.clientWidth) strip.scrollLeft = left + tile.offsetWidth - strip.clientWidth + 8;
     }
     drawLarge();
   }
@@ -447,7 +456,8 @@ export async function renderDemoPage(root, crumbs, demoId) {
 
   root.append(
     head,
-    h("div", { class: "demo-grid" }, h("div", { class: "col-main" }, largeCard, stripCard), h("div", { class: "col-side" }, extract.el, robot.el)),
+    stripCard,
+    h("div", { class: "demo-grid" }, h("div", { class: "col-main" }, largeCard), h("div", { class: "col-side" }, extract.el, robot.el)),
     viewer.el,
   );
   if (frames.length) select(frames[0].index);

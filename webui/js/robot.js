@@ -173,7 +173,7 @@ export function robotPanel(ctx) {
 
   simBtn.addEventListener("click", () =>
     busy(simBtn, async () => {
-      const res = await post("live/simulate", { task: taskSel.value, seed: Number(seed.value) || 0 });
+      const res = await post("live", { task: taskSel.value, seed: Number(seed.value) || 0 });
       // Either the scene itself (201) or a job (202) that makes it.
       if (res && res.status && res.kind) {
         const done = await followJob(res, (j) => showJob(liveBar, j));

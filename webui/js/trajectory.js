@@ -21,7 +21,6 @@ export function resultId(job) {
 }
 
 export function extractPanel(ctx) {
-  const key = `ditto.demo.${ctx.demoId}.trajectory`;
   let current = null;
   const method = h("select", { "data-testid": "extract-method" }, ...METHODS.map(([v, t]) => h("option", { value: v }, t)));
   const button = h("button", { type: "button", class: "primary", "data-testid": "extract-button" }, "Extract trajectory");
@@ -82,7 +81,6 @@ export function extractPanel(ctx) {
 
   function setTrajectory(traj) {
     current = traj;
-    ctx.store(key, traj ? traj.id : null);
     if (traj) render(traj);
     else out.replaceChildren();
     ctx.onTrajectory(traj);
@@ -98,16 +96,13 @@ export function extractPanel(ctx) {
   );
 
   async function restore() {
-    let id = null;
-    const fromDemo = ctx.demo.latest_trajectory_id ?? ctx.demo.trajectory_id;
-    if (fromDemo) id = fromDemo;
-    else if (Array.isArray(ctx.demo.trajectory_ids) && ctx.demo.trajectory_ids.length) id = ctx.demo.trajectory_ids.at(-1);
-    else id = ctx.store(key);
-    if (!id) return;
+    // The latest trajectory of this demo (the list is oldest first).
     try {
-      setTrajectory(await get(`trajectories/${id}`));
+      const list = await get(`demos/${ctx.demoId}/trajectories`);
+      const items = Array.isArray(list) ? list : list.items || [];
+      if (items.length) setTrajectory(items[items.length - 1]);
     } catch {
-      ctx.store(key, null);
+      /* none yet */
     }
   }
 
