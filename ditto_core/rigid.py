@@ -44,7 +44,8 @@ class RigidFit:
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a (4, 4) transform to (N, 3) points."""
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    return p @ T[:3, :3].T + T[:3, 3]
+    # einsum, not ``@``: OpenBLAS threading makes (N, 3) @ (3, 3) ~10x slower on a busy machine
+    return np.einsum("ij,nj->ni", T[:3, :3], p) + T[:3, 3]
 
 
 def rotation_angle(R: np.ndarray) -> float:
@@ -102,9 +103,9 @@ def fit_rigid_ransac(
     max_iterations: int = 1000,
     min_iterations: int = 64,
     confidence: float = 0.999,
-    max_points: int | None = 5000,
+    max_points: int | None = 2000,
     refine_iterations: int = 5,
-    batch_size: int = 128,
+    batch_size: int = 64,
     seed: int = 0,
 ) -> RigidFit:
     """RANSAC over 3-point minimal sets + SVD refits on the inliers.
@@ -147,6 +148,7 @@ def fit_rigid_ransac(
     else:
         sa, sb = a, b
     n = sa.shape[0]
+    saT, sbT = np.ascontiguousarray(sa.T), np.ascontiguousarray(sb.T)
     th2 = threshold * threshold
 
     best_cost = np.inf
@@ -161,8 +163,12 @@ def fit_rigid_ransac(
         # Three distinct indices per hypothesis.
         s = np.stack([rng.choice(n, size=3, replace=False) for _ in range(k)]) if n < 64 else _triplets(rng, n, k)
         R, t = _batched_kabsch(sa[s], sb[s])
-        pred = np.einsum("kij,nj->kni", R, sa) + t[:, None, :]
-        r2 = np.sum((pred - sb[None]) ** 2, axis=2)
+        # Residuals row by row with broadcasting: no BLAS call (its threading is slow for these thin shapes).
+        r2 = np.zeros((k, n))
+        for i in range(3):
+            d = R[:, i, 0, None] * saT[0] + R[:, i, 1, None] * saT[1] + R[:, i, 2, None] * saT[2]
+            d += t[:, i, None] - sbT[i]
+            r2 += d * d
         cost = np.minimum(r2, th2).sum(axis=1)  # MSAC: truncated quadratic cost
         j = int(np.argmin(cost))
         if cost[j] < best_cost:
@@ -181,7 +187,7 @@ def fit_rigid_ransac(
     R, t = best_R, best_t
     inl = np.zeros(a.shape[0], dtype=bool)
     for _ in range(max(1, refine_iterations)):
-        r2_all = np.sum((a @ R.T + t - b) ** 2, axis=1)
+        r2_all = np.sum((np.einsum("ij,nj->ni", R, a) + t - b) ** 2, axis=1)
         new = r2_all < th2
         if new.sum() < 3:
             break
@@ -190,7 +196,7 @@ def fit_rigid_ransac(
         inl = new
         Rk, tk = _batched_kabsch(a[inl][None], b[inl][None])
         R, t = Rk[0], tk[0]
-    r2_all = np.sum((a @ R.T + t - b) ** 2, axis=1)
+    r2_all = np.sum((np.einsum("ij,nj->ni", R, a) + t - b) ** 2, axis=1)
     inl = r2_all < th2
     T = np.eye(4)
     T[:3, :3] = R

@@ -14,6 +14,10 @@ PACKAGES = [
     "ditto_core.io",
     "ditto_core.rigid",
     "ditto_core.mixing",
+    "ditto_core.trajectory",
+    "ditto_core.warp",
+    "ditto_core.synthetic",
+    "ditto_core.cli_pipeline",
 ]
 
 
