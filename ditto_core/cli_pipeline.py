@@ -30,7 +30,7 @@ from ditto_core.mixing import MIXING_NAMES
 from ditto_core.trajectory import ExtractConfig, extract_trajectory
 from ditto_core.warp import WarpConfig, warp_trajectory
 
-__all__ = ["register", "parse_frame_list", "read_traj", "write_document"]
+__all__ = ["register", "parse_frame_list", "read_traj", "write_document", "document_schemas", "export_schemas"]
 
 
 def parse_frame_list(text: str | None) -> list[int]:
@@ -77,6 +77,25 @@ def write_document(path: str | Path, doc: TrajDocument | WarpedDocument) -> Path
     p = Path(path)
     atomic_write_text(p, doc.model_dump_json(indent=2) + "\n")
     return p
+
+
+def document_schemas() -> dict[str, str]:
+    """File name -> JSON Schema text of the TRAJ and WARPED documents (``docs/schemas/``)."""
+    return {
+        "traj.schema.json": json.dumps(TrajDocument.model_json_schema(), indent=2, sort_keys=True) + "\n",
+        "warped.schema.json": json.dumps(WarpedDocument.model_json_schema(), indent=2, sort_keys=True) + "\n",
+    }
+
+
+def export_schemas(out_dir: str | Path = "docs/schemas") -> list[Path]:
+    """Write the documents' JSON Schemas: ``python -c "from ditto_core.cli_pipeline import export_schemas;
+    export_schemas()"`` (tests/core/test_schemas.py checks that the committed files are current)."""
+    out = []
+    for name, text in document_schemas().items():
+        p = Path(out_dir) / name
+        atomic_write_text(p, text)
+        out.append(p)
+    return out
 
 
 @contextmanager

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import yaml
 
 from ditto_core.camera import Intrinsics
 from ditto_core.errors import InvalidRecording
@@ -31,7 +32,7 @@ from ditto_core.io.masks import MASKS_DIR, make_mask_loader
 from ditto_core.io.time_steps import TIME_STEPS_FILE, read_time_steps
 from ditto_core.recording import MaskKind, Recording, TimeSteps
 
-__all__ = ["load_recording", "detect_layout", "save_npz", "ARCHIVE_FILE"]
+__all__ = ["load_recording", "detect_layout", "save_npz", "save_episode", "ARCHIVE_FILE"]
 
 ARCHIVE_FILE = "images.np.npz"
 _RGB_KEYS = ("rgb", "rgbs", "rgbs_left")
@@ -324,3 +325,36 @@ def save_npz(path: str | Path, recording: Recording, frames: list[int] | None = 
     p.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(str(p), **arrays)  # type: ignore[arg-type]
     return p
+
+
+def save_episode(out_dir: str | Path, recording: Recording) -> Path:
+    """Write a recording as an episode directory in the DITTO layout plus our ``masks/`` (which
+    :func:`load_recording` reads back as layout ``"ours"``): ``rgb/%05d.png``, ``depth/%05d.npy`` (float32
+    metres, (H, W, 1), NaN invalid), ``intrinsics.yaml``, ``time_steps.yaml`` and the masks present."""
+    from ditto_core.io._files import atomic_write_bytes, atomic_write_text
+    from ditto_core.io.masks import write_masks
+    from ditto_core.io.time_steps import write_time_steps
+
+    root = Path(out_dir)
+    (root / "rgb").mkdir(parents=True, exist_ok=True)
+    (root / "depth").mkdir(parents=True, exist_ok=True)
+    masks: dict[MaskKind, dict[int, np.ndarray]] = {k: {} for k in MaskKind}
+    for i in range(recording.num_frames):
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(recording.rgb(i), cv2.COLOR_RGB2BGR))
+        if not ok:  # pragma: no cover
+            raise InvalidRecording(f"could not encode rgb frame {i}")
+        atomic_write_bytes(root / "rgb" / f"{i:05d}.png", buf.tobytes())
+        np.save(root / "depth" / f"{i:05d}.npy", recording.depth(i).astype(np.float32)[..., None])
+        for kind in MaskKind:
+            m = recording.mask(kind, i)
+            if m is not None:
+                masks[kind][i] = m
+    K = recording.intrinsics
+    atomic_write_text(root / "intrinsics.yaml", yaml.safe_dump({"f_x": K.fx, "f_y": K.fy, "c_x": K.cx, "c_y": K.cy}))
+    ts = recording.time_steps
+    if ts.t_start is not None or ts.t_stop is not None or ts.redirect:
+        write_time_steps(root, ts)
+    for kind, frames in masks.items():
+        if frames:
+            write_masks(root, kind, frames)
+    return root
