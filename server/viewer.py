@@ -32,7 +32,7 @@ from sqlalchemy import select
 from ditto_core.camera import Intrinsics, lift_depth
 from server.services.media import decode_depth, decode_mask, decode_rgb
 from server.settings import Settings
-from server.viewer_robot import PandaModel, grasp_poses, joint_plan, poses
+from server.viewer_robot import PandaModel, grasp_poses, joint_plan, poses, simulated_base_in_camera
 from storage.blobs import BlobStore
 from storage.db import Database
 from storage.models import Demo, Frame, LiveScene, Mask, Run, Trajectory, WarpResult
@@ -145,6 +145,7 @@ class _Viewer:
         self._T_cam_base = np.eye(4)
         self._warp_doc: dict[str, Any] = {}
         self._aimed = False
+        self._sim_bases: dict[tuple[str, int, tuple[int, int]], np.ndarray | None] = {}
         self._robot: PandaModel | None = None
         server.scene.set_up_direction("-y")
         self._build_gui()
@@ -551,9 +552,14 @@ class _Viewer:
                 live_data = (
                     (self._intrinsics(live), live.rgb_sha, live.depth_sha, live.name) if live is not None else None
                 )
+                sim_key = (
+                    (str(live.task), int(live.seed or 0), (int(live.width), int(live.height)))
+                    if live is not None and live.source == "simulated" and live.task
+                    else None
+                )
             self.sel.warp_id = warp_id
-            self._clear("/demo")
-            self._clear("/traj")
+            for prefix in ("/demo", "/traj", "/live", "/warp", "/grasps", "/robot"):
+                self._clear(prefix)
             scene = self.server.scene
             if live_data is not None:
                 K, rgb_sha, depth_sha, _ = live_data
@@ -591,8 +597,9 @@ class _Viewer:
                         "/warp/hand", radius=0.012, color=COLORS["hand"], position=np.asarray(hand, dtype=np.float64)
                     ),
                 )
-            self._show_grasps(run_doc)
-            self._setup_robot(run_doc)
+            T_cam_base = self._sim_base(sim_key)
+            self._show_grasps(run_doc, T_cam_base)
+            self._setup_robot(run_doc, T_cam_base)
             om = doc.get("object_match") or {}
             self.g_info.content = (
                 f"Warp `{warp_id}` onto live scene `{live_data[3] if live_data else '?'}`: "
@@ -618,9 +625,17 @@ class _Viewer:
         )
         self._apply_visibility()
 
-    def _show_grasps(self, run_doc: dict[str, Any]) -> None:
+    def _sim_base(self, key: tuple[str, int, tuple[int, int]] | None) -> np.ndarray | None:
+        """The arm base in the camera of a simulated live scene (cached; None for uploaded scenes)."""
+        if key is None:
+            return None
+        if key not in self._sim_bases:
+            self._sim_bases[key] = simulated_base_in_camera(*key)
+        return self._sim_bases[key]
+
+    def _show_grasps(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> None:
         scene = self.server.scene
-        cands, chosen = grasp_poses(run_doc)
+        cands, chosen = grasp_poses(run_doc, T_cam_base)
         if cands is not None:
             wxyz = np.stack([_wxyz_pos(t)[0] for t in cands])
             pos = cands[:, :3, 3]
@@ -635,8 +650,8 @@ class _Viewer:
                 lambda: scene.add_frame("/grasps/chosen", axes_length=0.08, axes_radius=0.004, wxyz=q, position=p),
             )
 
-    def _setup_robot(self, run_doc: dict[str, Any]) -> None:
-        plan = joint_plan(run_doc)
+    def _setup_robot(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> None:
+        plan = joint_plan(run_doc, T_cam_base)
         self._plan = None
         if plan is None:
             self._slider(self.g_time, 1, 0)
@@ -650,7 +665,11 @@ class _Viewer:
             return
         self._plan, self._T_cam_base = plan
         self._slider(self.g_time, len(self._plan), 0)
-        self.g_robot_info.content = f"Panda along the plan: {len(self._plan)} waypoints."
+        self.g_robot_info.content = (
+            f"Panda along the plan: {len(self._plan)} waypoints."
+            if len(self._plan) > 1
+            else "Panda in its observation pose (the run stores no joint trajectory)."
+        )
         self._show_robot_at(0)
 
     def _show_robot_at(self, k: int) -> None:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PandaModel", "poses", "first", "grasp_poses", "joint_plan"]
+__all__ = ["PandaModel", "poses", "first", "grasp_poses", "joint_plan", "simulated_base_in_camera"]
 
 
 def poses(value: Any) -> np.ndarray | None:
@@ -40,8 +40,37 @@ def first(doc: Any, keys: Sequence[str]) -> Any:
     return None
 
 
-def grasp_poses(run_doc: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """(candidates (N, 4, 4) or None, chosen (4, 4) or None), camera frame of the live scene."""
+def simulated_base_in_camera(task: str, seed: int, resolution: tuple[int, int]) -> np.ndarray | None:
+    """``T_cam_base`` (4, 4) of the simulated live scene ``(task, seed)``: the arm base in the observation
+    camera frame, from the scene description alone (no rendering). None when the simulator is missing."""
+    try:
+        from ditto_core.scenes import sample_scene
+        from ditto_core.sim.live import Q_OBSERVE
+        from ditto_core.sim.scene import build_sim_scene
+
+        sim = build_sim_scene(sample_scene(task, seed), camera="static", resolution=resolution, q_start=Q_OBSERVE)
+        T_base_cam = np.linalg.inv(sim.T_world_base) @ sim.camera.T_world_cam()
+    except Exception:  # the sim package or the task is not available: no robot in the viewer
+        return None
+    return np.asarray(np.linalg.inv(T_base_cam), dtype=np.float64)
+
+
+def observation_pose() -> np.ndarray | None:
+    """The arm's joint positions while the live image is taken (7,), or None without the sim package."""
+    try:
+        from ditto_core.sim.live import Q_OBSERVE
+    except Exception:
+        return None
+    return np.asarray(Q_OBSERVE, dtype=np.float64)
+
+
+def grasp_poses(
+    run_doc: dict[str, Any], T_cam_base: np.ndarray | None = None
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(candidates (N, 4, 4) or None, chosen (4, 4) or None), camera frame of the live scene.
+
+    The RUN document's ``grasp.T_base_ee`` (robot base frame) is mapped with ``T_cam_base`` when given.
+    """
     grasp = run_doc.get("grasp")
     cands = poses(first(run_doc, ("grasp_candidates", "candidates")))
     if cands is None:
@@ -49,18 +78,30 @@ def grasp_poses(run_doc: dict[str, Any]) -> tuple[np.ndarray | None, np.ndarray 
     chosen = poses(first(run_doc, ("chosen_grasp", "T_cam_grasp")))
     if chosen is None:
         chosen = poses(first(grasp, ("T_cam_grasp", "chosen", "pose")))
+    if chosen is None and T_cam_base is not None:
+        T_base_ee = poses(first(grasp, ("T_base_ee",)))
+        chosen = T_cam_base @ T_base_ee if T_base_ee is not None else None
     return cands, (chosen[0] if chosen is not None else None)
 
 
-def joint_plan(run_doc: dict[str, Any]) -> tuple[np.ndarray, np.ndarray] | None:
-    """(q (K, >=7) joint positions along the plan, T_cam_base (4, 4)) or None when not stored."""
+def joint_plan(run_doc: dict[str, Any], T_cam_base: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+    """(q (K, >=7) joint positions along the plan, T_cam_base (4, 4)) or None when not stored.
+
+    Without a stored plan but with a known base (``T_cam_base``), the arm's observation pose (K = 1).
+    """
     plan = first(run_doc, ("joint_trajectory", "q_trajectory", "plan", "joint_positions", "qs"))
     if isinstance(plan, dict):
         plan = first(plan, ("q", "positions", "joints"))
-    T_cam_base = poses(first(run_doc, ("T_cam_base", "T_camera_base")))
-    if T_cam_base is None:
-        T_world_cam = poses(first(run_doc, ("T_world_cam", "T_base_cam")))
-        T_cam_base = np.linalg.inv(T_world_cam) if T_world_cam is not None else None
+    stored = poses(first(run_doc, ("T_cam_base", "T_camera_base")))
+    if stored is None:
+        T_base_cam = poses(first(run_doc, ("T_base_cam",)))
+        stored = np.linalg.inv(T_base_cam) if T_base_cam is not None else None
+    if stored is None and T_cam_base is not None:
+        stored = np.asarray(T_cam_base, dtype=np.float64)[None]
+    T_cam_base = stored
+    if plan is None and T_cam_base is not None:
+        plan = observation_pose()
+        plan = None if plan is None else plan[None]
     if plan is None or T_cam_base is None:
         return None
     try:

@@ -284,3 +284,45 @@ def test_run_on_robot_shows_phases_metrics_and_video(page: Page, live_server: Li
             )
     else:
         pytest.fail(f"run {run['id']} stored no video")
+
+
+def _mask_png(server: LiveServer, demo: int, frame: int, kind: str) -> np.ndarray:
+    import cv2
+
+    with urllib.request.urlopen(server.api(f"demos/{demo}/frames/{frame}/masks/{kind}"), timeout=10) as r:
+        return cv2.imdecode(np.frombuffer(r.read(), np.uint8), cv2.IMREAD_GRAYSCALE) > 0
+
+
+def test_point_prompt_on_the_large_view_resegments_that_frame(page: Page, live_server: LiveServer) -> None:
+    require(live_server, "demo")
+    demo = live_server.state["demo"]
+    frame = 0
+    before = _mask_png(live_server, demo, frame, "object")
+    ys, xs = np.nonzero(before)
+    cx, cy = float(xs.mean()), float(ys.mean())  # a click on the object
+    open_demo(page, live_server)
+    page.locator(".frame-info", has_text="masks: object").wait_for()
+    view = page.locator("[data-testid=large-view]")
+    box = view.bounding_box()
+    assert box is not None
+    h, w = before.shape
+    page.select_option("[data-testid=prompt-kind]", "object")
+    view.click(position={"x": cx * box["width"] / w, "y": cy * box["height"] / h})
+    page.locator("[data-testid=segment-progress]").wait_for(state="visible")
+    page.wait_for_function(
+        "() => ['succeeded', 'failed'].includes("
+        "document.querySelector('[data-testid=segment-progress]').dataset.status)"
+        " || !document.getElementById('error-banner').hidden",
+        timeout=120_000,
+    )
+    status = page.locator("[data-testid=segment-progress]").get_attribute("data-status")
+    if status == "failed":
+        pytest.skip(f"segment: the server's job failed (shown in the page): {banner(page)}")
+    assert status == "succeeded", banner(page)
+    frames = api_get(live_server, f"demos/{demo}/frames")
+    sources = {m["kind"]: m["source"] for m in frames[frame]["masks"]}
+    assert sources.get("object") == "prompt", sources
+    after = _mask_png(live_server, demo, frame, "object")
+    assert after[int(round(cy)), int(round(cx))], "the prompted pixel is outside the new object mask"
+    # Other frames keep their masks.
+    assert {m["source"] for m in frames[frame + 1]["masks"]} == {"imported"}

@@ -197,6 +197,8 @@ def test_viewer_marks_frame_bad_in_database_and_shows_warp(stored: tuple[Setting
         for name in ("/live/cloud", "/warp/blended", "/warp/object_anchored", "/warp/secondary_anchored", "/warp/hand"):
             assert name in handle.nodes, f"missing scene node {name}: {sorted(handle.nodes)}"
         assert "/demo/cloud" not in handle.nodes and "/traj/frames" not in handle.nodes
+        # A simulated live scene: the Panda stands at its base in the observation pose (no plan stored).
+        assert any(n.startswith("/robot/") for n in handle.nodes)
         handle.show_demo(ids["demo"], ids["trajectory"])
         assert "/warp/blended" not in handle.nodes and "/demo/cloud" in handle.nodes
         db.dispose()

@@ -32,14 +32,27 @@ export function maskCanvas(path, kind) {
     ctx.drawImage(img, 0, 0);
     const data = ctx.getImageData(0, 0, c.width, c.height);
     const px = data.data;
+    const w = c.width;
+    const h = c.height;
+    const inside = new Uint8Array(w * h);
+    for (let i = 0, j = 0; i < px.length; i += 4, j++) {
+      inside[j] = px[i + 3] > 0 && (px[i] > 0 || px[i + 1] > 0 || px[i + 2] > 0) ? 1 : 0;
+    }
     const [r, g, b] = MASK_COLORS[kind] || [255, 0, 0];
-    for (let i = 0; i < px.length; i += 4) {
-      const on = px[i] > 0 || px[i + 1] > 0 || px[i + 2] > 0;
-      const inMask = on && px[i + 3] > 0;
-      px[i] = r;
-      px[i + 1] = g;
-      px[i + 2] = b;
-      px[i + 3] = inMask ? 150 : 0;
+    for (let y = 0, j = 0; y < h; y++) {
+      for (let x = 0; x < w; x++, j++) {
+        const i = j * 4;
+        px[i] = r;
+        px[i + 1] = g;
+        px[i + 2] = b;
+        if (!inside[j]) {
+          px[i + 3] = 0;
+          continue;
+        }
+        // The outline (a 4-neighbour outside the mask) is opaque, the inside translucent.
+        const edge = x === 0 || y === 0 || x === w - 1 || y === h - 1 || !inside[j - 1] || !inside[j + 1] || !inside[j - w] || !inside[j + w];
+        px[i + 3] = edge ? 255 : 120;
+      }
     }
     ctx.putImageData(data, 0, 0);
     return c;

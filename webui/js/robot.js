@@ -50,6 +50,11 @@ export function robotPanel(ctx) {
   const seed = h("input", { type: "number", value: "1", min: "0", step: "1", class: "seed", "data-testid": "live-seed", title: "scene seed" });
   const simBtn = h("button", { type: "button", "data-testid": "live-simulate" }, "Generate simulated scene");
 
+  const warpMethod = h(
+    "select",
+    { "data-testid": "warp-method", title: "demo → live correspondences (+detect: re-detect the object first)" },
+    ...["xfeat", "xfeat+detect", "sift", "sift+detect", "xfeat-lighterglue"].map((m) => h("option", { value: m }, m)),
+  );
   const warpBtn = h("button", { type: "button", class: "primary", "data-testid": "warp-button" }, "Warp");
   const warpBar = progressBar("warp-progress");
   const warpOut = h("div", { class: "warp-out", "data-testid": "warp-result" });
@@ -187,7 +192,7 @@ export function robotPanel(ctx) {
   warpBtn.addEventListener("click", () =>
     busy(warpBtn, async () => {
       const traj = ctx.getTrajectory();
-      const job = await post(`trajectories/${traj.id}/warp`, { live_id: live.id });
+      const job = await post(`trajectories/${traj.id}/warp`, { live_id: live.id, method: warpMethod.value });
       const done = await followJob(job, (j) => showJob(warpBar, j));
       renderWarp(await get(resolve(done, "warps")));
       renderRun(null);
@@ -224,7 +229,7 @@ export function robotPanel(ctx) {
     liveBar,
     liveInfo,
     h("h2", {}, "Warp and run"),
-    h("div", { class: "toolbar" }, warpBtn, runBtn),
+    h("div", { class: "toolbar" }, warpMethod, warpBtn, runBtn),
     warpBar,
     warpOut,
     runBar,
