@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import hashlib
 import threading
+from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -155,7 +157,7 @@ class XFeatMatcher:
         xf = load_xfeat(cfg.lighterglue)
         best, best_score = Correspondences.empty(), -1
         with _LOCK, torch.no_grad():
-            kp_b, desc_b = _features(xf, image_b, cfg.top_k, cfg.detection_threshold)
+            kp_b, desc_b = _features_cached(xf, image_b, cfg.top_k, cfg.detection_threshold)
             if len(kp_b) == 0:
                 return best
             for angle in rotation_order(cfg.num_rotations):
@@ -229,6 +231,29 @@ def similarity_inliers(c: Correspondences, threshold_px: float = 8.0) -> int:
         c.points_a, c.points_b, method=cv2.RANSAC, ransacReprojThreshold=threshold_px, maxIters=500, confidence=0.99
     )
     return 0 if inliers is None else int(inliers.sum())
+
+
+_B_CACHE: OrderedDict[tuple[bytes, tuple[int, ...], int, float, int], tuple[np.ndarray, Any]] = OrderedDict()
+
+
+def _features_cached(xf: Any, image: np.ndarray, top_k: int, threshold: float) -> tuple[np.ndarray, Any]:
+    """:func:`_features` of image b, remembered for the last few images: warping matches the object and the
+    secondary object against the same live image, so its features are computed once (key: a content hash)."""
+    key = (
+        hashlib.blake2b(np.ascontiguousarray(image).data, digest_size=16).digest(),
+        image.shape,
+        top_k,
+        threshold,
+        id(xf),
+    )
+    if key in _B_CACHE:
+        _B_CACHE.move_to_end(key)
+        return _B_CACHE[key]
+    value = _features(xf, image, top_k, threshold)
+    _B_CACHE[key] = value
+    while len(_B_CACHE) > 4:
+        _B_CACHE.popitem(last=False)
+    return value
 
 
 def _features(xf: Any, image: np.ndarray, top_k: int, threshold: float) -> tuple[np.ndarray, Any]:
