@@ -112,6 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"# {w}x{h} pair, object rotated {args.angle} deg, median of {args.runs} runs after 1 warm-up")
     threads = torch.get_num_threads()
     print(f"# {os.cpu_count()} CPUs, torch {torch.__version__} with {threads} threads, OpenCV {cv2.__version__}")
+    print("# load average before: " + ", ".join(f"{v:.1f}" for v in os.getloadavg()))
     print("| method | median s/pair | min s | warm-up s (load) | correspondences | median error px |")
     print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
@@ -134,6 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 error,
             ]
             print("| " + " | ".join(cells) + " |")
+    print("# load average after: " + ", ".join(f"{v:.1f}" for v in os.getloadavg()))
     return 0
 
 

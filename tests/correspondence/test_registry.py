@@ -63,3 +63,17 @@ def test_timing_script_runs(capsys: pytest.CaptureFixture[str], monkeypatch: pyt
     assert main(["--methods", "dis", "raft", "--runs", "1", "--size", "160x120"]) == 0
     out = capsys.readouterr().out
     assert "| dis |" in out and "| raft | - | - | - | - | skipped: RAFT needs a local weight file" in out
+
+
+@pytest.mark.parametrize(
+    "module",
+    ["base", "registry", "dis_flow", "sift", "xfeat", "lightglue", "raft", "raft_model", "loftr", "detect", "timing"],
+)
+def test_module_exports_resolve(module: str) -> None:
+    import importlib
+
+    mod = importlib.import_module(f"ditto_core.correspondence.{module}")
+    for name in mod.__all__:
+        assert hasattr(mod, name), f"{module}.__all__ lists {name!r} which does not exist"
+    package = importlib.import_module("ditto_core.correspondence")
+    assert all(hasattr(package, name) for name in package.__all__)
