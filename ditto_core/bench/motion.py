@@ -60,6 +60,24 @@ def _min_jerk(s: np.ndarray) -> np.ndarray:
     return 10 * s**3 - 15 * s**4 + 6 * s**5
 
 
+def _cruise(s: np.ndarray, ramp: float = 0.25) -> np.ndarray:
+    """Progress with smooth (cosine) acceleration over ``ramp`` at both ends and constant speed between: the
+    peak speed is 1 / (1 - ramp) of the mean (min-jerk: 1.875), so the steps between sampled frames stay
+    near the paper's ~5 cm / 0.15 rad."""
+    s = np.clip(s, 0.0, 1.0)
+    v_max = 1.0 / (1.0 - ramp)
+    out = np.empty_like(s)
+    a = s < ramp
+    b = s > 1 - ramp
+    m = ~(a | b)
+    # distance covered during a ramp: v_max * ramp / 2
+    out[a] = v_max * (s[a] / 2 - ramp / (2 * np.pi) * np.sin(np.pi * s[a] / ramp))
+    out[m] = v_max * (ramp / 2 + (s[m] - ramp))
+    sb = 1 - s[b]
+    out[b] = 1 - v_max * (sb / 2 - ramp / (2 * np.pi) * np.sin(np.pi * sb / ramp))
+    return out
+
+
 def _path(keys: list[np.ndarray], fractions: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Poses along piecewise-linear/slerp segments between ``keys``; ``fractions`` (len(keys)-1) sum to 1,
     ``s`` (n,) in [0, 1] the global progress. Returns (n, 4, 4)."""
@@ -155,7 +173,7 @@ def _keys(spec: SceneSpec, T0: np.ndarray, rng: np.random.Generator) -> tuple[li
     """Carry waypoints (world poses of the object) and segment fractions."""
     up = np.array([0.0, 0.0, 1.0])
     task = spec.task
-    lift = rng.uniform(0.06, 0.11)
+    lift = rng.uniform(0.04, 0.08)
     if task == "paperroll":
         axis = T0[:3, 2]
         R_min = Rotation.align_vectors([up], [axis])[0].as_matrix()
@@ -188,7 +206,7 @@ def _keys(spec: SceneSpec, T0: np.ndarray, rng: np.random.Generator) -> tuple[li
         drop[2, 3] = 0.115 + rng.uniform(0.0, 0.02)  # released above the rim, then it falls in
         K1 = _T(T0[:3, :3], T0[:3, 3] + up * lift)
         return [T0, K1, drop], _fractions(rng, [0.35, 0.65])
-    hover = rng.uniform(0.04, 0.08) if task != "plug_charger" else rng.uniform(0.05, 0.07)
+    hover = rng.uniform(0.03, 0.06) if task != "plug_charger" else rng.uniform(0.04, 0.06)
     K1 = _T(T0[:3, :3], T0[:3, 3] + up * lift)
     K2 = _T(G[:3, :3], G[:3, 3] + up * hover)
     return [T0, K1, K2, G], _fractions(rng, [0.25, 0.5, 0.25])
@@ -213,12 +231,12 @@ def plan_demo(spec: SceneSpec, rng: np.random.Generator) -> DemoMotion:
         art = obj.articulation
         q_end = spec.goal.value * rng.uniform(1.0, 1.35)
         q_end = float(np.clip(q_end, art.range[0], art.range[1]))
-        qs = q_end * _min_jerk(np.linspace(0, 1, n_carry))
+        qs = q_end * _cruise(np.linspace(0, 1, n_carry))
         carry = np.stack([pose_at(obj, q) for q in qs])
         joint = np.concatenate([np.zeros(1 + n_idle + n_app + n_hold), qs, np.full(n_ret, qs[-1])])
     else:
         keys, fr = _keys(spec, T0, rng)
-        carry = _path(keys, fr, _min_jerk(np.linspace(0, 1, n_carry)))
+        carry = _path(keys, fr, _cruise(np.linspace(0, 1, n_carry)))
 
     # approach: enter from up/behind along the forearm, pre-grasp 8 cm back along the approach, grasp
     Rg, pg = T_wh_grasp[:3, :3], T_wh_grasp[:3, 3]

@@ -87,7 +87,9 @@ def scene_to_mjcf(
         for i, p in enumerate(obj.parts):
             mat = f"mat/{obj.name}/{i}"
             big = obj.role == "static" and max(p.size) > 0.2
-            tex = texture_xml(f"tex/{obj.name}/{i}", p.texture, p.rgba, kind="2d" if big else "cube", size=64)
+            # about 2.5 mm texels on objects, so the speckles stay visible at 640x480 (texture for flow/matching)
+            n_tex = 64 if big else int(np.clip(2 * max(p.size) / 0.0025, 8, 128))
+            tex = texture_xml(f"tex/{obj.name}/{i}", p.texture, p.rgba, kind="2d" if big else "cube", size=n_tex)
             if tex is not None:
                 assets.append(tex)
                 extra = ' texrepeat="6 6" texuniform="true"' if big else ""

@@ -129,8 +129,8 @@ def _sample_two(rng: np.random.Generator, box_a, box_b, min_dist: float) -> tupl
 
 
 # Left/right placement regions of the table (x, y) for the object and the secondary object.
-_LEFT = ((-0.26, -0.08), (-0.12, 0.10))
-_RIGHT = ((0.08, 0.24), (-0.06, 0.14))
+_LEFT = ((-0.23, -0.07), (-0.1, 0.08))
+_RIGHT = ((0.07, 0.21), (-0.04, 0.12))
 
 
 def _coke_tray(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
@@ -142,9 +142,10 @@ def _coke_tray(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
             _cyl(0.033, 0.052, (0, 0, 0), (0.78, 0.06, 0.08, 1), "label"),
             _cyl(0.03, 0.009, (0, 0, 0.0575), (0.75, 0.75, 0.78, 1), "fine"),
             _cyl(0.03, 0.006, (0, 0, -0.0545), (0.75, 0.75, 0.78, 1), "fine"),
+            _box(0.014, 0.002, 0.022, (0, -0.032, 0.005), (0.95, 0.95, 0.95, 1), "checker", name="logo"),
         ),
         _v(a[0], a[1], 0.0605),
-        _yaw(rng.uniform(-np.pi, np.pi)),
+        _yaw(rng.uniform(-0.7, 0.7)),  # the logo faces the camera, as a person puts a can down
         mass=0.35,
     )
     tray = _tray(_v(b[0], b[1], 0.0), rng.uniform(-0.4, 0.4))
@@ -175,12 +176,12 @@ def _tennisball(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
         "manipulated",
         (PartSpec("sphere", (0.033,), (0, 0, 0), _I, (0.78, 0.9, 0.2, 1), "checker"),),
         _v(a[0], a[1], 0.033),
-        _yaw(rng.uniform(-np.pi, np.pi)),
+        _yaw(rng.uniform(-0.8, 0.8)),
         mass=0.058,
     )
     c = (0.9, 0.9, 0.92, 1.0)
     parts = [_cyl(0.05, 0.004, (0, 0, 0.004), c, "fine"), *_ring_walls(0.047, 0.006, 0.032, 0.032, 12, c, "checker")]
-    cup = ObjectSpec("cup", "secondary", tuple(parts), _v(b[0], b[1], 0.0), _yaw(rng.uniform(-np.pi, np.pi)), mass=0.2)
+    cup = ObjectSpec("cup", "secondary", tuple(parts), _v(b[0], b[1], 0.0), _yaw(rng.uniform(-0.6, 0.6)), mass=0.2)
     return [ball, cup], _goal_place(_v(0.0, 0.0, 0.008 + 0.033), tol_rot=np.pi)
 
 
@@ -236,9 +237,7 @@ def _hanoi_ring(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
         parts.append(
             PartSpec("capsule", (r, half), _v(R * np.cos(t), R * np.sin(t), 0), tuple(float(v) for v in qz), c, "noise")  # type: ignore[arg-type]
         )
-    ring = ObjectSpec(
-        "ring", "manipulated", tuple(parts), _v(a[0], a[1], r), _yaw(rng.uniform(-np.pi, np.pi)), mass=0.05
-    )
+    ring = ObjectSpec("ring", "manipulated", tuple(parts), _v(a[0], a[1], r), _yaw(rng.uniform(-0.8, 0.8)), mass=0.05)
     w = (0.72, 0.55, 0.36, 1.0)
     peg = ObjectSpec(
         "peg",
@@ -290,7 +289,7 @@ def _pour_cup(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
             _box(0.011, 0.01, 0.005, (0.046, 0, -0.025), mc, "noise"),
         ),
         _v(a[0], a[1], 0.048),
-        _yaw(rng.uniform(-np.pi, np.pi)),
+        _yaw(rng.uniform(-0.6, 0.6) - np.pi / 2),  # handle roughly towards the camera side
         mass=0.3,
     )
     g = (0.55, 0.56, 0.58, 1.0)

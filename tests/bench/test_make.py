@@ -20,10 +20,8 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def episode(tmp_path_factory) -> Path:
-    return make_episode(
-        tmp_path_factory.mktemp("ep") / "coke_tray" / "demo_0", "coke_tray", seed=0, resolution=(320, 240)
-    )
+def episode(tiny_bench: Path) -> Path:
+    return tiny_bench / "coke_tray" / "demo_0"
 
 
 def _K(ep: Path) -> Intrinsics:
