@@ -250,7 +250,8 @@ def estimate_motion(
     """The rigid motion of the masked object from image a to image b (both camera frames).
 
     ``mask_b`` (optional, the object mask in image b): when given, both images are filled outside their masks
-    (:func:`fill_outside`) before the correspondences are computed.
+    (:func:`fill_outside`) before the correspondences are computed, and with ``crop_margin`` b's crop is
+    centred on b's mask (same size as a's crop around a's mask).
 
     Returns:
         (fit, number of lifted pairs, timings {"correspondences", "fit"} in seconds, (N, 2) inlier pixels in b).
@@ -260,14 +261,29 @@ def estimate_motion(
         TrackingFailed: fewer than 3 lifted pairs or no rigid motion with 3 inliers.
     """
     t0 = time.perf_counter()
-    if mask_b is not None and mask_b.shape == rgb_b.shape[:2] and mask_b.any():
+    use_b = mask_b is not None and mask_b.shape == rgb_b.shape[:2] and bool(mask_b.any())
+    if use_b:
+        assert mask_b is not None
         rgb_a = fill_outside(rgb_a, mask_a)
         rgb_b = fill_outside(rgb_b, mask_b)
     if crop_margin is not None and rgb_a.shape == rgb_b.shape:
         x0, y0, x1, y1 = _crop_box(mask_a, crop_margin)
-        corr = method(rgb_a[y0:y1, x0:x1], rgb_b[y0:y1, x0:x1], mask_a[y0:y1, x0:x1])
-        off = np.array([x0, y0], dtype=np.float64)
-        corr = Correspondences(corr.points_a + off, corr.points_b + off, corr.confidence)
+        bx, by = x0, y0
+        if use_b:
+            # Centre b's window on b's mask so that large motions between sampled frames (100+ px on the
+            # benchmark) become small residual flow: a re-detection crop, as the paper does with CNOS.
+            assert mask_b is not None
+            va, ua = np.nonzero(mask_a)
+            vb, ub = np.nonzero(mask_b)
+            h, w = mask_b.shape
+            bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
+            by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
+        corr = method(rgb_a[y0:y1, x0:x1], rgb_b[by : by + (y1 - y0), bx : bx + (x1 - x0)], mask_a[y0:y1, x0:x1])
+        corr = Correspondences(
+            corr.points_a + np.array([x0, y0], dtype=np.float64),
+            corr.points_b + np.array([bx, by], dtype=np.float64),
+            corr.confidence,
+        )
     else:
         corr = method(rgb_a, rgb_b, mask_a)
     t1 = time.perf_counter()

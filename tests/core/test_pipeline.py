@@ -205,3 +205,14 @@ def test_hand_position_grows_window_until_valid_depth() -> None:
     assert abs(p[0]) < 0.01 and abs(p[1]) < 0.01  # symmetric window around the centre
     p, r = hand_position(hand, np.full((41, 41), np.nan, np.float32), K)
     assert p is None and r == -1
+
+
+def test_icp_refinement_option_keeps_steps_accurate() -> None:
+    seq = _small_sequence()
+    doc = extract_trajectory(seq.recording, ExtractConfig(frames=3, icp_refine=True, icp_max_distance=0.005))
+    assert doc.config["icp_refine"] is True
+    P = doc.poses()
+    for k in range(2):
+        fa, fb = doc.frames[k], doc.frames[k + 1]
+        et, er = _err(np.asarray(doc.motions[k]), _true_step(seq, fa, fb), P[k][:3, 3])
+        assert et < 0.003 and er < 0.02, f"step {k}: {et * 1000:.2f} mm, {er:.4f} rad"
