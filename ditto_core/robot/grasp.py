@@ -37,6 +37,7 @@ __all__ = [
     "rank_grasps",
     "ContactGraspNet",
     "voxel_downsample",
+    "FreeSpace",
 ]
 
 
@@ -119,6 +120,53 @@ def estimate_normals(points: np.ndarray, viewpoint: np.ndarray, *, k: int = 16) 
     return n
 
 
+class FreeSpace:
+    """What one depth image says about free space: a point is *hidden* when it lies more than ``margin``
+    behind the observed surface along its camera ray (it may be inside an object). Points outside the
+    image or where depth is invalid count as free (nothing was seen there).
+
+    ``depth`` (H, W) float metres, ``K`` intrinsics, ``T_frame_cam`` (4, 4) camera pose in the frame of the
+    query points.
+    """
+
+    def __init__(self, depth: np.ndarray, K: object, T_frame_cam: np.ndarray, *, margin: float = 0.015) -> None:
+        self.depth = np.asarray(depth, dtype=np.float64)
+        self.K = K
+        self.T_cam_frame = np.linalg.inv(np.asarray(T_frame_cam, dtype=np.float64))
+        self.margin = float(margin)
+
+    def hidden(self, points: np.ndarray) -> np.ndarray:
+        """(N,) bool for (N, 3) points in the query frame."""
+        p = np.asarray(points, dtype=np.float64) @ self.T_cam_frame[:3, :3].T + self.T_cam_frame[:3, 3]
+        K = self.K
+        h, w = self.depth.shape
+        z = p[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.round(K.fx * p[:, 0] / z + K.cx)  # type: ignore[attr-defined]
+            v = np.round(K.fy * p[:, 1] / z + K.cy)  # type: ignore[attr-defined]
+        inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        out = np.zeros(len(p), dtype=bool)
+        idx = np.nonzero(inside)[0]
+        d = self.depth[v[idx].astype(int), u[idx].astype(int)]
+        out[idx] = np.isfinite(d) & (z[idx] > d + self.margin)
+        return out
+
+    def hidden_fraction(self, points: np.ndarray) -> float:
+        return float(self.hidden(points).mean()) if len(points) else 0.0
+
+
+def _finger_samples(T: np.ndarray, g: GripperGeometry, cfg: GraspConfig) -> np.ndarray:
+    """Points (N, 3) filling both open fingers over the straight approach, in the frame of ``T``."""
+    half = g.max_opening / 2
+    xs = np.linspace(-g.finger_half_width, g.finger_half_width, 3)
+    ys = half + np.array([0.25, 0.75]) * g.finger_thickness
+    zs = np.linspace(-g.finger_length, g.tip_beyond_tcp, 6)
+    zs = np.concatenate([zs, -g.finger_length - np.linspace(0.01, cfg.pregrasp_distance, 4)])
+    X, Y, Z = np.meshgrid(xs, np.concatenate([ys, -ys]), zs, indexing="ij")
+    local = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+    return local @ T[:3, :3].T + T[:3, 3]
+
+
 def _approach_frames(cfg: GraspConfig) -> list[np.ndarray]:
     Rs = []
     for el in cfg.elevations_deg:
@@ -148,6 +196,7 @@ def sample_antipodal_grasps(
     config: GraspConfig | None = None,
     gripper: GripperGeometry | None = None,
     object_normals: np.ndarray | None = None,
+    free_space: FreeSpace | None = None,
 ) -> list[Grasp]:
     """Antipodal grasps on a single-view object cloud, free of collisions with the scene cloud.
 
@@ -155,6 +204,8 @@ def sample_antipodal_grasps(
         object_points: (N, 3) float64 metres, points of the object to grasp (inside its mask), +z up.
         scene_points: (M, 3) float64, every observed point (table, other objects, the object itself).
         viewpoint: (3,) camera centre in the same frame (orients the normals).
+        free_space: the depth image's view of free space; fingers must not enter space hidden behind
+            observed surfaces (a single view does not show the back of the object).
     Returns:
         grasps sorted by quality, best first (possibly empty; :func:`rank_grasps` raises on empty).
     """
@@ -242,6 +293,8 @@ def sample_antipodal_grasps(
                 T = np.eye(4)
                 T[:3, :3] = R
                 T[:3, 3] = centroid + R @ np.array([cx, cy, tz])
+                if free_space is not None and free_space.hidden_fraction(_finger_samples(T, g, cfg)) > 0.0:
+                    continue
                 out.append(Grasp(T, width, float(quality), float(depth)))
     out.sort(key=lambda gr: -gr.quality)
     return out[: cfg.max_grasps]

@@ -29,6 +29,7 @@ __all__ = [
     "PandaKinematics",
     "panda_urdf_path",
     "panda_mjcf",
+    "actuator_gains",
     "rpy_to_matrix",
 ]
 
@@ -171,7 +172,9 @@ def panda_mjcf(
 
     Returns ``(assets, body, actuators, equality)`` XML strings to paste into ``<asset>``, ``<worldbody>``,
     ``<actuator>`` and ``<equality>``. Arm joints get position actuators named ``{prefix}act{i}`` with
-    gain ``arm_kp`` (N m / rad) and critical-ish damping; the two fingers are coupled by an equality
+    gain ``arm_kp`` (N m / rad), critical-ish damping ``kv`` and the Panda's torque limits (87 / 12 N m);
+    a controller tracking ``q_d(t)`` sends ``q_d + (kv / kp) dq_d`` so the pair acts as PD with velocity
+    feed-forward (see :func:`actuator_gains`); the two fingers are coupled by an equality
     and driven by one position actuator ``{prefix}gripper`` (ctrl = opening per finger, metres,
     force-limited to 70 N as the real hand). Arm bodies use gravity compensation, as the Panda's
     controller does. Robot geoms are contype 2 / conaffinity 1: they touch the world, not each other.
@@ -228,7 +231,7 @@ def panda_mjcf(
         if joint is not None and joint.kind in ("revolute", "prismatic"):
             jt = "hinge" if joint.kind == "revolute" else "slide"
             lo, hi = joint.limits or (0.0, 0.0)
-            extra = ' damping="10" armature="0.1"' if jt == "hinge" else ' damping="5" armature="0.01"'
+            extra = ' damping="1" armature="0.1"' if jt == "hinge" else ' damping="5" armature="0.01"'
             parts.append(
                 f'<joint name="{prefix}{joint.name}" type="{jt}" axis="{_fmt(joint.axis)}" range="{lo:.10g} {hi:.10g}"'
                 f' limited="true"{extra}/>'
@@ -243,13 +246,13 @@ def panda_mjcf(
 
     body_xml = body("panda_link0", None)
     acts = []
+    kps, kvs = actuator_gains(arm_kp)
     for i, jn in enumerate(ARM_JOINTS):
-        kp = arm_kp if i < 4 else arm_kp / 4
-        kv = 2.0 * np.sqrt(kp) * (1.0 if i < 4 else 0.6)
+        kp, kv = kps[i], kvs[i]
         lo, hi = next(j.limits for j in joints if j.name == jn) or (0.0, 0.0)
         acts.append(
             f'<position name="{prefix}act{i + 1}" joint="{prefix}{jn}" kp="{kp:g}" kv="{kv:.4g}" '
-            f'ctrlrange="{lo:.6g} {hi:.6g}" forcerange="-{87 if i < 4 else 12} {87 if i < 4 else 12}"/>'
+            f'ctrllimited="false" forcerange="-{87 if i < 4 else 12} {87 if i < 4 else 12}"/>'
         )
     acts.append(
         f'<position name="{prefix}gripper" joint="{prefix}{FINGER_JOINTS[0]}" kp="2000" kv="40" '
@@ -260,6 +263,13 @@ def panda_mjcf(
         'solref="0.005 1"/>'
     )
     return "\n".join(assets), body_xml, "\n".join(acts), equality
+
+
+def actuator_gains(arm_kp: float = 4000.0) -> tuple[np.ndarray, np.ndarray]:
+    """(7,) position gains kp (N m / rad) and (7,) velocity gains kv (N m s / rad) of the arm actuators."""
+    kp = np.array([arm_kp] * 4 + [arm_kp / 4] * 3)
+    kv = 2.0 * np.sqrt(kp) * np.array([1.0] * 4 + [0.6] * 3)
+    return kp, kv
 
 
 class PandaKinematics:

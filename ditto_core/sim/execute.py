@@ -61,11 +61,15 @@ class _Sim:
             for j in FINGER_JOINTS
         ]
         self.dt = float(model.opt.timestep)  # type: ignore[attr-defined]
+        gain = np.array([model.actuator_gainprm[a][0] for a in self.arm_act])  # type: ignore[attr-defined]
+        kv = np.array([-model.actuator_biasprm[a][2] for a in self.arm_act])  # type: ignore[attr-defined]
+        self.ff = kv / gain  # velocity feed-forward: kp (q_d + ff dq_d - q) - kv dq = PD on the error
         self.frame_cb, self.frame_dt = frame_cb, 1.0 / fps
         self.next_frame = 0.0
         self.t_phys = 0.0
         self.t_render = 0.0
         self.max_err = 0.0
+        self.q_target = self.q()
 
     def q(self) -> np.ndarray:
         return np.array(self.d.qpos[self.arm_q])  # type: ignore[attr-defined]
@@ -73,15 +77,17 @@ class _Sim:
     def finger(self) -> float:
         return float(np.mean(self.d.qpos[self.finger_q]))  # type: ignore[attr-defined]
 
-    def step(self, q_cmd: np.ndarray | None, grip: float | None) -> None:
+    def step(self, q_cmd: np.ndarray | None, grip: float | None, qd_cmd: np.ndarray | None = None) -> None:
         if q_cmd is not None:
-            self.d.ctrl[self.arm_act] = q_cmd  # type: ignore[attr-defined]
+            ff = 0.0 if qd_cmd is None else self.ff * qd_cmd
+            self.d.ctrl[self.arm_act] = q_cmd + ff  # type: ignore[attr-defined]
         if grip is not None:
             self.d.ctrl[self.grip_act] = grip  # type: ignore[attr-defined]
         t0 = time.perf_counter()
         self.mj.mj_step(self.m, self.d)
         self.t_phys += time.perf_counter() - t0
         if q_cmd is not None:
+            self.q_target = np.array(q_cmd)
             self.max_err = max(self.max_err, float(np.abs(self.q() - q_cmd).max()))
         if self.frame_cb is not None and self.d.time >= self.next_frame:  # type: ignore[attr-defined]
             t1 = time.perf_counter()
@@ -89,13 +95,18 @@ class _Sim:
             self.t_render += time.perf_counter() - t1
             self.next_frame += self.frame_dt
 
-    def follow(self, path: TimedPath, grip: float | None) -> None:
+    def follow(self, path: TimedPath, grip: float | None, *, stop_error: float = np.inf) -> bool:
+        """Track ``path``; False (and stop) when the tracking error exceeds ``stop_error``."""
         n = int(np.ceil(path.duration / self.dt))
         for k in range(1, n + 1):
-            self.step(path.sample(k * self.dt), grip)
+            t = k * self.dt
+            self.step(path.sample(t), grip, path.velocity(t))
+            if self.max_err > stop_error:
+                return False
+        return True
 
     def hold(self, seconds: float, grip: float | None) -> None:
-        q = np.array(self.d.ctrl[self.arm_act])  # type: ignore[attr-defined]
+        q = self.q_target
         for _ in range(int(np.ceil(seconds / self.dt))):
             self.step(q, grip)
 
@@ -117,6 +128,21 @@ def _hand_touches(model: object, data: object, body_ids: set[int]) -> bool:
         elif b2 in fingers and b1 in body_ids:
             touched.add(b2)
     return len(touched) == 2
+
+
+def _robot_contacts(model: object, data: object) -> list[str]:
+    """``robot geom:other geom`` for every contact of the arm or hand with something else."""
+    import mujoco
+
+    names = set()
+    for i in range(data.ncon):  # type: ignore[attr-defined]
+        c = data.contact[i]  # type: ignore[attr-defined]
+        n1 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, c.geom1) or str(c.geom1)
+        n2 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, c.geom2) or str(c.geom2)
+        r1, r2 = n1.startswith("panda_"), n2.startswith("panda_")
+        if r1 != r2:
+            names.add(f"{n1}:{n2}" if r1 else f"{n2}:{n1}")
+    return sorted(names)
 
 
 def _finger_contacts(model: object, data: object) -> list[str]:
@@ -161,9 +187,9 @@ def execute_plan(
             progress(f, s)
 
     report(0.0, "approach")
-    sim.follow(plan.approach, FINGER_OPEN)
-    if sim.max_err > cfg.max_tracking_error:
-        res.motion_reason = f"blocked during the approach (tracking error {sim.max_err:.2f} rad): a collision"
+    if not sim.follow(plan.approach, FINGER_OPEN, stop_error=cfg.max_tracking_error):
+        hit = ", ".join(_robot_contacts(model, data)) or "no contact found"
+        res.motion_reason = f"blocked during the approach (tracking error {sim.max_err:.2f} rad): {hit}"
         res.grasp_reason = "not attempted"
         return _finish(res, sim, t_wall)
     report(0.3, "close")
@@ -182,16 +208,20 @@ def execute_plan(
     res.grasp_ok = True
     report(0.45, "follow")
     sim.max_err = 0.0
-    sim.follow(plan.follow, 0.0)
+    tracked = sim.follow(plan.follow, 0.0, stop_error=cfg.max_tracking_error)
+    hit = ", ".join(_robot_contacts(model, data))
     held = _hand_touches(model, data, object_bodies)
     follow_err = sim.max_err
     report(0.8, "release")
     sim.hold(cfg.open_time, FINGER_OPEN)
     report(0.85, "retreat")
-    sim.follow(plan.retreat, FINGER_OPEN)
+    if tracked:
+        sim.follow(plan.retreat, FINGER_OPEN)
     sim.hold(cfg.settle_time, FINGER_OPEN)
-    if follow_err > cfg.max_tracking_error:
-        res.motion_reason = f"the arm could not track the trajectory (error {follow_err:.2f} rad): blocked"
+    if not tracked:
+        res.motion_reason = (
+            f"the arm could not track the trajectory (error {follow_err:.2f} rad), blocked: {hit or 'no contact'}"
+        )
     elif not held:
         res.motion_reason = "the object slipped out of the hand during the trajectory"
     else:

@@ -29,7 +29,7 @@ import numpy as np
 from ditto_core.camera import lift_depth, project_points
 from ditto_core.documents import PhaseOutcome, RunDocument, RunPhases, WarpedDocument, as_nested
 from ditto_core.errors import DittoError, NoReachableGrasp, SegmentationFailed
-from ditto_core.robot.grasp import GraspConfig, rank_grasps, sample_antipodal_grasps
+from ditto_core.robot.grasp import FreeSpace, GraspConfig, rank_grasps, sample_antipodal_grasps
 from ditto_core.robot.panda import Q_HOME, PandaKinematics
 from ditto_core.robot.plan import MotionPlan, PlanConfig, plan_motion
 from ditto_core.sim.execute import ExecConfig, execute_plan
@@ -160,7 +160,8 @@ def run_on_robot(
         obj_b = _transform(T_bc, obj_cam)
         scene_b = _transform(T_bc, scene_cam)
         report(0.06, "grasp candidates")
-        grasps = sample_antipodal_grasps(obj_b, scene_b, viewpoint=T_bc[:3, 3], config=cfg.grasp)
+        free = FreeSpace(depth, K, T_bc)
+        grasps = sample_antipodal_grasps(obj_b, scene_b, viewpoint=T_bc[:3, 3], config=cfg.grasp, free_space=free)
         hand_b = None if warped.hand_cam is None else _transform(T_bc, np.asarray(warped.hand_cam)[None])[0]
         ranked = rank_grasps(grasps, hand_position=hand_b, config=cfg.grasp)
     except DittoError as exc:
