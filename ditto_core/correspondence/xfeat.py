@@ -49,13 +49,20 @@ class XFeatConfig:
     # LighterGlue: minimum match confidence (XFeat's default 0.1).
     min_conf: float = 0.1
     # In-plane rotations of image a's object crop tried, evenly spaced over 360 deg. None: 8 (45 deg steps,
-    # <= 22.5 deg left to the descriptor) for nearest neighbours, 1 for LighterGlue (which still matches ~90 %
-    # of keypoints within 3 px at 35 deg, and costs ~0.1 s per try).
+    # <= 22.5 deg left to the descriptor and to the Lucas-Kanade refinement). Mutual-NN matching degrades past
+    # ~20 deg; LighterGlue copes with ~35 deg but its matches then fail the refinement.
     rotations: int | None = None
     # Rotations are tried nearest-first (0, +45, -45, +90, ... deg) and scored by the inliers of a RANSAC 2D
     # similarity between the matches; one whose inliers reach this fraction of image a's keypoints is accepted
     # at once (the correct rotation scores 0.4-0.6 on our tests, wrong ones < 0.1).
     accept_ratio: float = 0.25
+    # Refine each match in image b to sub-pixel with pyramidal Lucas-Kanade from image a's (rotated) view, and
+    # drop the matches it cannot confirm within refine_max_px. XFeat keypoints jitter by 1-2 px; refined, the
+    # median error drops to 0.05-0.3 px, and ~95 % of the dropped matches were wrong (see docs/correspondence.md).
+    refine: bool = True
+    refine_max_px: float = 3.0
+    # Lucas-Kanade window side in pixels.
+    refine_window: int = 15
     # Context in pixels kept around mask_a's bounding box when cropping image a.
     crop_margin: int = 32
     # Torch intra-op threads (None: min(4, cpu_count)).
@@ -74,15 +81,18 @@ class XFeatConfig:
             raise InvalidConfig(f"rotations must be None or an integer in [1, 36], got {self.rotations!r}")
         if not 0.0 < self.accept_ratio <= 1.0:
             raise InvalidConfig(f"accept_ratio must be in (0, 1], got {self.accept_ratio!r}")
+        if not self.refine_max_px > 0 or int(self.refine_window) != self.refine_window or self.refine_window < 5:
+            raise InvalidConfig(
+                f"refine_max_px must be > 0 and refine_window an integer >= 5, got {self.refine_max_px!r}, "
+                f"{self.refine_window!r}"
+            )
         if int(self.crop_margin) != self.crop_margin or self.crop_margin < 0:
             raise InvalidConfig(f"crop_margin must be an integer >= 0, got {self.crop_margin!r}")
 
     @property
     def num_rotations(self) -> int:
         """The number of rotations tried (``rotations`` with its None default resolved)."""
-        if self.rotations is not None:
-            return int(self.rotations)
-        return 1 if self.lighterglue else 8
+        return 8 if self.rotations is None else int(self.rotations)
 
 
 @contextlib.contextmanager
@@ -169,7 +179,11 @@ class XFeatMatcher:
                 if len(keep) == 0:
                     continue
                 keep_t = torch.from_numpy(keep)
-                found = self._match(xf, kp[keep], kp_a[keep], desc[keep_t], view.shape, kp_b, desc_b, image_b.shape)
+                found, kp_view = self._match(
+                    xf, kp[keep], kp_a[keep], desc[keep_t], view.shape, kp_b, desc_b, image_b.shape
+                )
+                if cfg.refine and len(found):
+                    found = refine_matches(view, image_b, kp_view, found, cfg.refine_window, cfg.refine_max_px)
                 if cfg.num_rotations == 1:
                     return found
                 score = similarity_inliers(found)
@@ -189,8 +203,10 @@ class XFeatMatcher:
         kp_b: np.ndarray,
         desc_b: Any,
         shape_b: tuple[int, ...],
-    ) -> Correspondences:
-        """Match one view's keypoints (``kp_view`` in the view, ``kp_a`` the same in image a) to image b's."""
+    ) -> tuple[Correspondences, np.ndarray]:
+        """Match one view's keypoints (``kp_view`` in the view, ``kp_a`` the same in image a) to image b's.
+
+        Returns the matches (in image a / image b pixels) and their (N, 2) keypoints in the view."""
         import torch
 
         cfg = self.config
@@ -213,7 +229,50 @@ class XFeatMatcher:
             cos = (desc_a[idx0] * desc_b[idx1]).sum(-1).numpy().astype(np.float64)
             low = max(cfg.min_cossim, 0.0)
             confidence = np.clip((cos - low) / (1.0 - low), 0.0, 1.0)
-        return Correspondences(kp_a[idx_a].reshape(-1, 2), kp_b[idx_b].reshape(-1, 2), confidence.reshape(-1))
+        matches = Correspondences(kp_a[idx_a].reshape(-1, 2), kp_b[idx_b].reshape(-1, 2), confidence.reshape(-1))
+        return matches, kp_view[idx_a].reshape(-1, 2)
+
+
+def refine_matches(
+    view: np.ndarray, image_b: np.ndarray, kp_view: np.ndarray, matches: Correspondences, window: int, max_px: float
+) -> Correspondences:
+    """Sub-pixel matches: pyramidal Lucas-Kanade from each keypoint of ``view`` (RGB, the rotated crop of image a)
+    to image b, started at the matched point; a match LK fails on or moves by more than ``max_px`` is dropped.
+
+    ``points_a`` stay the keypoints (exact in image a); only ``points_b`` move.
+    """
+    from ditto_core.correspondence._common import to_gray
+
+    gv, gb = to_gray(view), to_gray(image_b)
+    # calcOpticalFlowPyrLK needs two same-sized images: pad both (zeros) to the larger size; windows stay local.
+    h, w = max(gv.shape[0], gb.shape[0]), max(gv.shape[1], gb.shape[1])
+    canvas_v = np.zeros((h, w), np.uint8)
+    canvas_v[: gv.shape[0], : gv.shape[1]] = gv
+    canvas_b = np.zeros((h, w), np.uint8)
+    canvas_b[: gb.shape[0], : gb.shape[1]] = gb
+    start = matches.points_b.astype(np.float32).reshape(-1, 1, 2)
+    refined, status, _ = cv2.calcOpticalFlowPyrLK(
+        canvas_v,
+        canvas_b,
+        kp_view.astype(np.float32).reshape(-1, 1, 2),
+        start.copy(),
+        winSize=(window, window),
+        maxLevel=1,
+        flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.01),
+    )
+    points_b = refined.reshape(-1, 2).astype(np.float64)
+    moved = np.linalg.norm(points_b - matches.points_b, axis=1)
+    h_b, w_b = gb.shape
+    keep = (
+        (status.ravel() > 0)
+        & (moved <= max_px)
+        & (points_b[:, 0] >= 0)
+        & (points_b[:, 0] <= w_b - 1)
+        & (points_b[:, 1] >= 0)
+        & (points_b[:, 1] <= h_b - 1)
+    )
+    return Correspondences(matches.points_a[keep], points_b[keep], matches.confidence[keep])
 
 
 def rotation_order(n: int) -> list[float]:

@@ -39,11 +39,14 @@ def test_dis_on_real_texture() -> None:
     assert np.median(errors(c.points_a, c.points_b, A)) < 0.5
 
 
-# XFeat's keypoints jitter by 1-2 px on this real frame even for an integer shift (median 1.4 px), SIFT's do not.
-@pytest.mark.parametrize(("spec", "bound"), [("sift", 1.5), ("xfeat", 3.0)])
-def test_matchers_on_real_texture_rotated_40_degrees(spec: str, bound: float) -> None:
+# XFeat's own keypoints jitter by 1-2 px on this frame even for an integer shift (median 1.4 px); refined, they
+# do not. Unrefined XFeat is checked with the looser bound.
+@pytest.mark.parametrize(
+    ("spec", "opts", "bound"), [("sift", {}, 1.5), ("xfeat", {}, 0.5), ("xfeat", {"refine": False}, 3.0)]
+)
+def test_matchers_on_real_texture_rotated_40_degrees(spec: str, opts: dict[str, object], bound: float) -> None:
     image_a, image_b, mask_a, A = real_pair(40.0, (-60.0, 25.0))
-    c = get_method(spec)(image_a, image_b, mask_a)
+    c = get_method(spec, **opts)(image_a, image_b, mask_a)
     assert in_mask(c.points_a, mask_a).all()
     e = errors(c.points_a, c.points_b, A)
     assert len(c) >= 30 and np.median(e) < bound and np.mean(e < 5) > 0.6

@@ -17,23 +17,27 @@ def test_xfeat_small_shift(shift_pair: Pair) -> None:
     c = get_method("xfeat")(shift_pair.image_a, shift_pair.image_b, shift_pair.mask_a)
     check_contract(shift_pair, c)
     assert len(c) >= 50
-    assert median_error(shift_pair, c) < 1.5  # XFeat keypoints sit on integer pixels: ~1 px quantisation
+    assert median_error(shift_pair, c) < 0.5  # refined by Lucas-Kanade (XFeat's own keypoints: ~1.2 px)
+    raw = get_method("xfeat", refine=False)(shift_pair.image_a, shift_pair.image_b, shift_pair.mask_a)
+    assert median_error(shift_pair, raw) < 1.5 and len(raw) >= len(c)
 
 
 def test_xfeat_handles_40_degree_rotation(rotated_pair: Pair) -> None:
     c = get_method("xfeat")(rotated_pair.image_a, rotated_pair.image_b, rotated_pair.mask_a)
     check_contract(rotated_pair, c)
     assert len(c) >= 50
-    assert median_error(rotated_pair, c) < 1.5
+    assert median_error(rotated_pair, c) < 0.5
     # Without the rotation search, most nearest-neighbour matches are wrong at 40 degrees.
-    plain = get_method("xfeat", rotations=1)(rotated_pair.image_a, rotated_pair.image_b, rotated_pair.mask_a)
+    plain = get_method("xfeat", rotations=1, refine=False)(
+        rotated_pair.image_a, rotated_pair.image_b, rotated_pair.mask_a
+    )
     assert median_error(rotated_pair, plain) > 3.0
 
 
 def test_xfeat_lighterglue(shift_pair: Pair, rotated_pair: Pair) -> None:
     method = get_method("xfeat-lighterglue")
     assert method.name == "xfeat-lighterglue"
-    for pair, bound in ((shift_pair, 1.5), (rotated_pair, 3.0)):
+    for pair, bound in ((shift_pair, 0.5), (rotated_pair, 0.5)):
         c = method(pair.image_a, pair.image_b, pair.mask_a)
         check_contract(pair, c)
         assert len(c) >= 50
@@ -68,4 +72,4 @@ def test_xfeat_config_errors() -> None:
         XFeatConfig(rotations=0)
     with pytest.raises(InvalidConfig, match="top_k"):
         XFeatConfig(top_k=0)
-    assert XFeatConfig().num_rotations == 8 and XFeatConfig(lighterglue=True).num_rotations == 1
+    assert XFeatConfig().num_rotations == 8 and XFeatConfig(rotations=1).num_rotations == 1
