@@ -34,13 +34,14 @@ from ditto_core.segment.propagate import (
     DenseFlow,
     PropagateConfig,
     color_veto,
+    correspondences_3d,
     grow_mask,
     render_points,
     track_step,
     visible_mask,
 )
 from ditto_core.segment.secondary import choose_secondary
-from ditto_core.segment.tabletop import TabletopConfig, plane_heights, segment_tabletop
+from ditto_core.segment.tabletop import TabletopConfig, depth_edges, plane_heights, segment_tabletop
 from ditto_core.segment.timing import TimingConfig, TimingEstimate, estimate_time_steps
 
 __all__ = ["SegmentConfig", "FrameReport", "SegmentationReport", "SegmentationResult", "segment_recording"]
@@ -61,6 +62,8 @@ class SegmentConfig:
     min_motion: float = 0.01  # m: a segment that moves less was not manipulated
     secondary_max_distance: float = 0.05  # m: no secondary object when every segment is farther
     bottom_height: float = 0.003  # m: first-frame masks grow down to this height above the table
+    carry_min_inliers: int = 150  # fewer object inliers while held: take the motion of the holding hand
+    carry_occlusion: float = 0.4  # "held": the hand covers this fraction of the rendered object and touches it
     seed: int = 0
 
 
@@ -127,6 +130,8 @@ class _Track:
     vis: np.ndarray | None = None
     ref_depth: np.ndarray | None = None  # (H, W) depth of a static (last-frame) track's pixels
     colors: ColorModel = field(default_factory=ColorModel)
+    sil: np.ndarray | None = None  # last rendered silhouette
+    carried: list[int] = field(default_factory=list)  # frames whose motion came from the holding hand
 
     def points_at(self, t: int, which: str = "model") -> np.ndarray:
         T = self.poses[t]
@@ -169,6 +174,7 @@ def _make_track(
         inliers=[0],
         displacement=[0.0],
         vis=mask.copy(),
+        sil=mask.copy(),
     )
 
 
@@ -251,7 +257,7 @@ def segment_recording(
             )
 
         # pass 1: track every segment, segment the hand, record distances
-        flow = DenseFlow(cfg.propagate.flow_preset)
+        flow = DenseFlow(cfg.propagate.flow_preset, cfg.propagate.flow_scale)
         hand_colors = ColorModel()
         hand_colors.add(rgb0, hand0.mask)
         rgb_cache: dict[int, np.ndarray] = {0: rgb0}
@@ -276,11 +282,30 @@ def segment_recording(
             for tr in tracks:
                 assert tr.vis is not None
                 step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng)
+                if step.inliers < cfg.carry_min_inliers and _held(tr, prev_hand, cfg):
+                    # the hand hides the object: it moves with the hand that holds it (paper: "hand occlusions")
+                    last_sil = tr.sil if tr.sil is not None else tr.vis
+                    near = cv2.dilate(tr.vis.astype(np.uint8) | last_sil.astype(np.uint8), np.ones((41, 41), np.uint8))
+                    own = correspondences_3d(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng)
+                    carry = track_step(
+                        fl,
+                        prev_depth,
+                        depth,
+                        tr.vis | (prev_hand & near.astype(bool)),
+                        K,
+                        cfg.propagate,
+                        rng,
+                        check=(own[0], own[1]),
+                    )
+                    if carry.ok:
+                        step = carry
+                        tr.carried.append(t)
                 tr.hand_motion.append(_hand_motion(fl[0], prev_hand, tr.vis, prev_depth, step.T, K, rng))
                 T = step.T @ tr.poses[-1] if step.ok else tr.poses[-1]
                 tr.poses.append(T)
                 tr.inliers.append(step.inliers)
                 sil, zb = render_points(tr.points_at(t), K, cfg.propagate.splat_close)
+                tr.sil = sil
                 ag = visible_mask(sil, zb, depth, None, cfg.propagate)
                 veto = color_veto(rgb, ag, tr.colors, hand_colors)
                 rendered.append((sil, zb, veto))
@@ -292,8 +317,16 @@ def segment_recording(
             hand_src.append(hand.source)
             hp = _hand_points(hand.mask, depth, K, rng) if hand.present else np.zeros((0, 3))
             hand_centre.append(_centre(hp))
-            for tr, (sil, zb, veto) in zip(tracks, rendered, strict=True):
-                tr.vis = visible_mask(sil, zb, depth, hand.mask | veto, cfg.propagate)
+            region = _above(plane_heights(depth, K, plane), depth, cfg) & ~hand.mask
+            edges = depth_edges(depth, cfg.propagate.grow_edge)
+            seeds = [visible_mask(sil, zb, depth, hand.mask | veto, cfg.propagate) for sil, zb, veto in rendered]
+            for i, (tr, (_sil, _zb, veto)) in enumerate(zip(tracks, rendered, strict=True)):
+                others = np.zeros(depth.shape, dtype=bool)
+                for j, sd in enumerate(seeds):
+                    if j != i:
+                        others |= sd
+                # re-fit to depth here too, so the tracked pixels follow surfaces the model has not seen
+                tr.vis = grow_mask(seeds[i], region & ~veto & ~others, depth, cfg.propagate, edges=edges)
                 cur = tr.points_at(t, "sample")
                 tr.displacement.append(float(np.max(np.linalg.norm(cur - tr.sample, axis=1))))
                 tr.hand_distance.append(_distance(hp, cur))
@@ -453,6 +486,17 @@ def segment_recording(
         object_motion=[np.asarray(T) for T in obj.poses],
     )
     return SegmentationResult(masks=masks, time_steps=ts, report=rep)
+
+
+def _held(tr: _Track, hand: np.ndarray, cfg: SegmentConfig) -> bool:
+    """Whether the hand touches the track (last distance) and hides a good part of it."""
+    if tr.sil is None or not hand.any() or not tr.hand_distance:
+        return False
+    d = tr.hand_distance[-1]
+    if not np.isfinite(d) or d > cfg.contact_distance:
+        return False
+    area = float(tr.sil.sum())
+    return area > 0 and float((tr.sil & hand).sum()) >= cfg.carry_occlusion * area
 
 
 def _hand_motion(

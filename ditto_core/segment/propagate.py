@@ -6,18 +6,20 @@ model. Between frames t-1 and t the dense DIS flow of its visible pixels gives 3
 into frame t (a small z-buffer) predicts the object's silhouette and depth. The mask is then
 re-fitted to the depth image: predicted pixels whose measured depth agrees (visible), minus the
 hand, plus the depth-continuous pixels standing above the table next to them (surfaces the model
-had not seen). The paper tracks with RAFT (Sec. III-A); DIS plays that role on the CPU.
+had not seen). The paper tracks with RAFT (Sec. III-A); DIS plays that role on the CPU. When the
+hand hides most of a held object, the step is fitted on the object's and the holding hand's pixels
+together (they move as one), see ``segment_recording``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import cv2
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels, project_points, valid_depth
+from ditto_core.errors import InvalidConfig
 
 __all__ = [
     "PropagateConfig",
@@ -28,6 +30,9 @@ __all__ = [
     "visible_mask",
     "grow_mask",
     "track_step",
+    "correspondences_3d",
+    "ColorModel",
+    "color_veto",
 ]
 
 
@@ -35,7 +40,8 @@ __all__ = [
 class PropagateConfig:
     """Options of the tracking and the mask re-fit."""
 
-    flow_preset: str = "fast"  # DIS preset: ultrafast | fast | medium
+    flow_preset: str = "medium"  # DIS preset: ultrafast | fast | medium
+    flow_scale: float = 0.5  # flow computed at this fraction of the resolution (speed, large motions)
     fb_threshold: float = 1.5  # px, forward-backward consistency of the flow
     max_points: int = 1000  # correspondences per object and step (random subset)
     ransac_threshold: float = 0.006  # m, rigid-fit inlier distance
@@ -60,32 +66,43 @@ class RigidStep:
 
 
 class DenseFlow:
-    """Forward and backward dense flow of a frame pair, computed once and shared by all objects."""
+    """Forward and backward dense DIS flow of a frame pair, computed once and shared by all objects.
 
-    def __init__(self, preset: str = "fast") -> None:
+    Computed at ``scale`` of the image size and upsampled: at half resolution the "medium" preset is
+    as accurate as "fast" at full resolution for the rigid fit, twice as fast, and follows the
+    several-centimetre-per-frame motions of a carried object that defeat "fast" at full resolution.
+    """
+
+    def __init__(self, preset: str = "medium", scale: float = 0.5) -> None:
         presets = {
             "ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
             "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
             "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
         }
-        self._method: Any = None
-        try:  # helper "corr"'s DIS wrapper, when present, so both stages use the same flow
-            from ditto_core.correspondence import get_method
-
-            self._method = get_method("dis", preset=preset)
-        except Exception:  # noqa: BLE001 - optional module; the plain OpenCV call below is equivalent
-            self._method = None
-        self._preset = presets.get(preset, cv2.DISOPTICAL_FLOW_PRESET_FAST)
+        if preset not in presets:
+            raise InvalidConfig(f"unknown DIS preset {preset!r}; valid options are {', '.join(presets)}")
+        if not 0 < scale <= 1:
+            raise InvalidConfig(f"flow scale must be in (0, 1], got {scale}")
+        self._preset = presets[preset]
+        self._scale = float(scale)
 
     def __call__(self, rgb_a: np.ndarray, rgb_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(forward a->b, backward b->a) flows, each (H, W, 2) float32 pixels."""
+        """(forward a->b, backward b->a) flows, each (H, W, 2) float32 pixels of the full image."""
         ga = cv2.cvtColor(np.ascontiguousarray(rgb_a), cv2.COLOR_RGB2GRAY)
         gb = cv2.cvtColor(np.ascontiguousarray(rgb_b), cv2.COLOR_RGB2GRAY)
-        if self._method is not None and hasattr(self._method, "flow_pair"):
-            fw, bw = self._method.flow_pair(ga, gb)
-            return fw, bw
+        h, w = ga.shape
+        if self._scale < 1:
+            size = (max(round(w * self._scale), 8), max(round(h * self._scale), 8))
+            ga = cv2.resize(ga, size, interpolation=cv2.INTER_AREA)
+            gb = cv2.resize(gb, size, interpolation=cv2.INTER_AREA)
         dis = cv2.DISOpticalFlow.create(self._preset)
-        return dis.calc(ga, gb, None), dis.calc(gb, ga, None)  # type: ignore[call-overload]
+        fw = dis.calc(ga, gb, None)  # type: ignore[call-overload]
+        bw = dis.calc(gb, ga, None)  # type: ignore[call-overload]
+        if self._scale < 1:
+            sx, sy = w / ga.shape[1], h / ga.shape[0]
+            fw = cv2.resize(fw, (w, h), interpolation=cv2.INTER_LINEAR) * np.array([sx, sy], dtype=np.float32)
+            bw = cv2.resize(bw, (w, h), interpolation=cv2.INTER_LINEAR) * np.array([sx, sy], dtype=np.float32)
+        return fw, bw
 
 
 def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -133,7 +150,7 @@ def fit_rigid(
     return Tb, keep
 
 
-def track_step(
+def correspondences_3d(
     flow: tuple[np.ndarray, np.ndarray],
     depth_a: np.ndarray,
     depth_b: np.ndarray,
@@ -141,12 +158,18 @@ def track_step(
     K: Intrinsics,
     cfg: PropagateConfig,
     rng: np.random.Generator,
-) -> RigidStep:
-    """Rigid motion of the object visible in ``mask_a`` from frame a to frame b (flow + depth + RANSAC)."""
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Flow correspondences of ``mask_a`` lifted with both depth maps.
+
+    Returns:
+        A, B (M, 3) metres camera frame (frame a, frame b), forward-backward consistent, valid depth in
+        both; and the 90th percentile of the flow magnitude in px (to recognise objects at rest).
+    """
     fw, bw = flow
+    empty = np.zeros((0, 3))
     vs, us = np.nonzero(mask_a & valid_depth(depth_a))
-    if us.size < cfg.min_inliers:
-        return RigidStep(np.eye(4), 0, False)
+    if us.size == 0:
+        return empty, empty, 0.0
     if us.size > cfg.max_points:
         sel = rng.choice(us.size, cfg.max_points, replace=False)
         vs, us = vs[sel], us[sel]
@@ -159,18 +182,43 @@ def track_step(
     ub, vb = np.round(pb[:, 0]).astype(int), np.round(pb[:, 1]).astype(int)
     ok &= (ub >= 0) & (ub < w) & (vb >= 0) & (vb < h)
     pa, pb, ub, vb, vs, us = pa[ok], pb[ok], ub[ok], vb[ok], vs[ok], us[ok]
-    if pa.shape[0] >= cfg.min_inliers and np.percentile(np.abs(pb - pa).max(axis=1), 90) < cfg.static_flow:
-        return RigidStep(np.eye(4), int(pa.shape[0]), True)  # at rest: skip the fit (and its noise)
+    if pa.shape[0] == 0:
+        return empty, empty, 0.0
+    mag = float(np.percentile(np.abs(pb - pa).max(axis=1), 90))
     za, zb = depth_a[vs, us], depth_b[vb, ub]
     good = np.isfinite(zb) & (zb > 0)
-    if good.sum() < cfg.min_inliers:
-        return RigidStep(np.eye(4), int(good.sum()), False)
-    A = lift_pixels(pa[good], za[good], K)
-    B = lift_pixels(pb[good], zb[good], K)
+    return lift_pixels(pa[good], za[good], K), lift_pixels(pb[good], zb[good], K), mag
+
+
+def track_step(
+    flow: tuple[np.ndarray, np.ndarray],
+    depth_a: np.ndarray,
+    depth_b: np.ndarray,
+    mask_a: np.ndarray,
+    K: Intrinsics,
+    cfg: PropagateConfig,
+    rng: np.random.Generator,
+    *,
+    check: tuple[np.ndarray, np.ndarray] | None = None,
+) -> RigidStep:
+    """Rigid motion of the object visible in ``mask_a`` from frame a to frame b (flow + depth + RANSAC).
+
+    ``check``: (A, B) correspondences of the object's own pixels; when given (the step was fitted on
+    object + hand pixels), the step is only accepted if at least half of them agree with it.
+    """
+    A, B, mag = correspondences_3d(flow, depth_a, depth_b, mask_a, K, cfg, rng)
+    if A.shape[0] < cfg.min_inliers:
+        return RigidStep(np.eye(4), int(A.shape[0]), False)
+    if check is None and mag < cfg.static_flow:
+        return RigidStep(np.eye(4), int(A.shape[0]), True)  # at rest: skip the fit (and its noise)
     T, inl = fit_rigid(A, B, threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
     n_in = int(inl.sum())
     if n_in < cfg.min_inliers:
         return RigidStep(np.eye(4), n_in, False)
+    if check is not None and check[0].shape[0] >= 10:
+        res = np.linalg.norm(check[0] @ T[:3, :3].T + T[:3, 3] - check[1], axis=1)
+        if float(np.mean(res < 2 * cfg.ransac_threshold)) < 0.5:
+            return RigidStep(np.eye(4), n_in, False)
     return RigidStep(T, n_in, True)
 
 
@@ -220,23 +268,36 @@ def grow_mask(
     region: np.ndarray,
     depth: np.ndarray,
     cfg: PropagateConfig,
+    *,
+    edges: np.ndarray | None = None,
 ) -> np.ndarray:
     """Add to ``seed`` the pixels of ``region`` near it that are depth-continuous with it.
 
     ``region``: (H, W) bool candidate pixels (above the table, not the hand, not another object).
-    Growth stays within ``grow_radius`` px of the seed and stops at depth discontinuities.
+    Growth stays within ``grow_radius`` px of the seed and stops at depth discontinuities
+    (``edges``, (H, W) bool, computed from ``depth`` when not given).
     """
     if not seed.any():
         return seed
     from ditto_core.segment.tabletop import depth_edges
 
     r = int(cfg.grow_radius)
-    near = cv2.dilate(seed.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    cand = (near.astype(bool) & region & ~depth_edges(depth, cfg.grow_edge)) | seed
+    h, w = seed.shape
+    ys, xs = np.nonzero(seed)
+    y0, y1 = max(int(ys.min()) - r - 1, 0), min(int(ys.max()) + r + 2, h)
+    x0, x1 = max(int(xs.min()) - r - 1, 0), min(int(xs.max()) + r + 2, w)
+    sl = (slice(y0, y1), slice(x0, x1))
+    sd = seed[sl]
+    ed = edges[sl] if edges is not None else depth_edges(depth[sl], cfg.grow_edge)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    near = cv2.dilate(sd.astype(np.uint8), k).astype(bool)
+    cand = (near & region[sl] & ~ed) | sd
     n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=4)
-    hit = np.unique(lab[seed])
+    hit = np.unique(lab[sd])
     hit = hit[hit > 0]
-    return np.isin(lab, hit) | seed
+    out = seed.copy()
+    out[sl] |= np.isin(lab, hit)
+    return out
 
 
 class ColorModel:

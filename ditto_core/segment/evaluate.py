@@ -1,0 +1,263 @@
+"""Measure the segmentation against rendered ground truth: ``python -m ditto_core.segment.evaluate DATA_DIR``.
+
+For every episode with ``gt/`` (``ditto bench make`` output; ``--make`` renders one demonstration per
+task first) it reports:
+
+- object / secondary mask IoU on sampled *occluded* frames: frames where the hand touches or covers
+  the object (GT hand within ``--near`` px of the GT object) and at least ``--min-visible`` of the
+  object's first-frame pixels are still visible (a fully hidden object has no meaningful IoU);
+- hand IoU on frames with a GT hand, and how often a hand-free frame is reported as such;
+- ``t_start``/``t_stop`` errors in frames against the GT grasp/release;
+- seconds per frame (wall clock);
+- the trajectory (``ditto_core.trajectory.extract_trajectory``, GT timing) from our masks versus from
+  the GT masks, both against the GT poses: mean translation/rotation error and the relative loss.
+
+Writes a JSON file and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ditto_core.recording import MaskKind, Recording, TimeSteps
+
+__all__ = ["evaluate_episode", "main"]
+
+
+def iou(a: np.ndarray | None, b: np.ndarray | None) -> float:
+    """Intersection over union of two (H, W) bool masks (1.0 when both are empty; None = empty)."""
+    if b is None:
+        return 1.0 if a is None or not a.any() else 0.0
+    a = np.zeros_like(b) if a is None else a
+    u = int((a | b).sum())
+    return float((a & b).sum()) / u if u else 1.0
+
+
+def _with_masks(rec: Recording, masks: dict[MaskKind, dict[int, np.ndarray]], ts: TimeSteps) -> Recording:
+    def load(kind: MaskKind, i: int) -> np.ndarray | None:
+        return masks.get(kind, {}).get(i)
+
+    return replace(rec, load_mask=load, time_steps=ts)
+
+
+def _step_error(traj: Any, gt: Any) -> float:
+    """Mean per-step motion error (m): the GT object centroid moved by ours vs by the GT motion."""
+    errs = []
+    for t, M in enumerate(traj.motions):
+        a, b = traj.frames[t], traj.frames[t + 1]
+        c = gt.object_centroid_cam[a]
+        if not np.all(np.isfinite(c)):
+            c = gt.T_cam_object[a][:3, 3]
+        M = np.asarray(M, dtype=np.float64)
+        G = gt.motion(a, b)
+        errs.append(float(np.linalg.norm(M[:3, :3] @ c + M[:3, 3] - (G[:3, :3] @ c + G[:3, 3]))))
+    return float(np.mean(errs)) if errs else float("nan")
+
+
+def _traj_error(traj: Any, gt: Any) -> tuple[float, float]:
+    """Mean translation (m) and rotation (rad) error of a TRAJ document against GT poses."""
+    from ditto_core.bench.gt import pipeline_poses
+
+    G = pipeline_poses(gt, traj.frames[0])
+    te, re = [], []
+    for f, T in zip(traj.frames, traj.T_cam_object, strict=True):
+        T = np.asarray(T, dtype=np.float64)
+        te.append(float(np.linalg.norm(T[:3, 3] - G[f][:3, 3])))
+        R = T[:3, :3].T @ G[f][:3, :3]
+        re.append(float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+    return float(np.mean(te)), float(np.mean(re))
+
+
+def evaluate_episode(
+    episode_dir: str | Path,
+    *,
+    samples: int = 8,
+    near: int = 10,
+    min_visible: float = 0.25,
+    trajectory: bool = True,
+) -> dict[str, Any]:
+    """Segment one rendered episode and compare with its ground truth (see module docstring)."""
+    from ditto_core.bench.gt import load_ground_truth, load_gt_mask, with_gt_masks
+    from ditto_core.io import load_recording
+    from ditto_core.segment import segment_recording
+
+    ep = Path(episode_dir)
+    rec = load_recording(ep)
+    gt = load_ground_truth(ep)
+    rec = replace(rec, time_steps=TimeSteps())  # never let the GT timing in the episode leak in
+    t0 = time.perf_counter()
+    res = segment_recording(rec)
+    wall = time.perf_counter() - t0
+    n = rec.num_frames
+    gmask: dict[MaskKind, list[np.ndarray | None]] = {k: [load_gt_mask(ep, k, i) for i in range(n)] for k in MaskKind}
+    obj0 = gmask[MaskKind.OBJECT][0]
+    full = int(obj0.sum()) if obj0 is not None else 0
+    k = np.ones((2 * near + 1, 2 * near + 1), np.uint8)
+    eligible = []
+    for i in range(n):
+        go, gh = gmask[MaskKind.OBJECT][i], gmask[MaskKind.HAND][i]
+        if go is None or gh is None or full == 0 or go.sum() < min_visible * full:
+            continue
+        if (cv2.dilate(gh.astype(np.uint8), k).astype(bool) & go).any():
+            eligible.append(i)
+    pick: list[int] = []
+    if eligible:
+        idx = np.unique(np.linspace(0, len(eligible) - 1, samples).round().astype(int))
+        pick = [eligible[j] for j in idx]
+    out: dict[str, Any] = {
+        "episode": str(ep),
+        "task": gt.task,
+        "frames": n,
+        "sampled_frames": pick,
+        "seconds_per_frame": wall / n,
+        "object_source": res.report.object_source,
+        "secondary_source": res.report.secondary_source,
+        "warnings": res.report.warnings[:5],
+    }
+    out["object_iou"] = [iou(res.masks[MaskKind.OBJECT].get(i), gmask[MaskKind.OBJECT][i]) for i in pick]
+    all_obj = [iou(res.masks[MaskKind.OBJECT].get(i), g) for i, g in enumerate(gmask[MaskKind.OBJECT]) if g is not None]
+    out["object_iou_all"] = float(np.mean(all_obj))
+    if gmask[MaskKind.SECONDARY][0] is not None:
+        out["secondary_iou"] = [iou(res.masks[MaskKind.SECONDARY].get(i), gmask[MaskKind.SECONDARY][i]) for i in pick]
+    hand_gt = gmask[MaskKind.HAND]
+    hand_ious = [iou(res.masks[MaskKind.HAND].get(i), g) for i, g in enumerate(hand_gt) if g is not None and g.any()]
+    out["hand_iou"] = float(np.mean(hand_ious)) if hand_ious else None
+    free = [i for i, g in enumerate(hand_gt) if g is not None and not g.any()]
+    out["hand_free_reported"] = (
+        float(np.mean([res.report.frames[i].hand.value == "none" for i in free])) if free else None
+    )
+    ts = res.time_steps
+    out["t_start"], out["t_stop"] = ts.t_start, ts.t_stop
+    out["gt_t_start"], out["gt_t_stop"] = gt.t_grasp, gt.t_release
+    out["t_start_error"] = None if ts.t_start is None else int(ts.t_start - gt.t_grasp)
+    out["t_stop_error"] = None if ts.t_stop is None else int(ts.t_stop - gt.t_release)
+    if trajectory:
+        from ditto_core.trajectory import ExtractConfig, extract_trajectory
+
+        gts = TimeSteps(t_start=gt.t_grasp, t_stop=gt.t_release)
+        # every frame of the grasp (consecutive steps) and failed steps as identity, for both mask sets
+        ecfg = ExtractConfig(frames=gt.t_release - gt.t_grasp + 1, on_failure="identity")
+        try:
+            tr_gt = extract_trajectory(replace(with_gt_masks(rec, ep), time_steps=gts), ecfg)
+            tr_ours = extract_trajectory(_with_masks(rec, res.masks, gts), ecfg)
+            (te_g, re_g), (te_o, re_o) = _traj_error(tr_gt, gt), _traj_error(tr_ours, gt)
+            out["traj_gt_masks"] = {
+                "translation_m": te_g,
+                "rotation_rad": re_g,
+                "step_m": _step_error(tr_gt, gt),
+                "weak_steps": sum(st.weak for st in tr_gt.steps),
+            }
+            out["traj_our_masks"] = {
+                "translation_m": te_o,
+                "rotation_rad": re_o,
+                "step_m": _step_error(tr_ours, gt),
+                "weak_steps": sum(st.weak for st in tr_ours.steps),
+            }
+        except Exception as exc:  # noqa: BLE001 - reported per episode, the evaluation goes on
+            out["traj_error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    def cat(key: str) -> list[float]:
+        return [v for r in rows for v in r.get(key, [])]
+
+    se_g = [r["traj_gt_masks"]["step_m"] for r in rows if "traj_gt_masks" in r]
+    se_o = [r["traj_our_masks"]["step_m"] for r in rows if "traj_our_masks" in r]
+    te_g = [r["traj_gt_masks"]["translation_m"] for r in rows if "traj_gt_masks" in r]
+    te_o = [r["traj_our_masks"]["translation_m"] for r in rows if "traj_our_masks" in r]
+    re_g = [r["traj_gt_masks"]["rotation_rad"] for r in rows if "traj_gt_masks" in r]
+    re_o = [r["traj_our_masks"]["rotation_rad"] for r in rows if "traj_our_masks" in r]
+    ts = [abs(r["t_start_error"]) for r in rows if r["t_start_error"] is not None]
+    tp = [abs(r["t_stop_error"]) for r in rows if r["t_stop_error"] is not None]
+    return {
+        "episodes": len(rows),
+        "object_iou_mean": float(np.mean(cat("object_iou"))) if cat("object_iou") else None,
+        "secondary_iou_mean": float(np.mean(cat("secondary_iou"))) if cat("secondary_iou") else None,
+        "t_start_within_2": f"{sum(e <= 2 for e in ts)}/{len(rows)}",
+        "t_stop_within_2": f"{sum(e <= 2 for e in tp)}/{len(rows)}",
+        "seconds_per_frame_mean": float(np.mean([r["seconds_per_frame"] for r in rows])),
+        "traj_step_error_gt_masks_m": float(np.mean(se_g)) if se_g else None,
+        "traj_step_error_our_masks_m": float(np.mean(se_o)) if se_o else None,
+        "traj_translation_gt_masks_m": float(np.mean(te_g)) if te_g else None,
+        "traj_translation_our_masks_m": float(np.mean(te_o)) if te_o else None,
+        "traj_rotation_gt_masks_rad": float(np.mean(re_g)) if re_g else None,
+        "traj_rotation_our_masks_rad": float(np.mean(re_o)) if re_o else None,
+    }
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    if isinstance(v, list):
+        return f"{np.mean(v):.3f}" if v else "-"
+    return str(v)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ditto_core.segment.evaluate", description=__doc__.splitlines()[0])
+    p.add_argument("data_dir", help="benchmark directory (<task>/demo_<k>/ with gt/)")
+    p.add_argument("--make", action="store_true", help="render one demonstration per task into DATA_DIR first")
+    p.add_argument("--tasks", default=None, help="comma-separated task names (default: all found / all)")
+    p.add_argument("--resolution", default="640x480")
+    p.add_argument("--samples", type=int, default=8, help="occluded frames sampled per episode")
+    p.add_argument("--no-trajectory", action="store_true", help="skip the trajectory comparison")
+    p.add_argument("-o", "--output", default=None, help="JSON output (default DATA_DIR/segmentation_eval.json)")
+    args = p.parse_args(argv)
+    from ditto_core.bench.make import episode_dirs, make_episode, parse_resolution
+    from ditto_core.scenes import TASKS
+
+    root = Path(args.data_dir)
+    tasks = args.tasks.split(",") if args.tasks else None
+    if args.make:
+        for task in tasks or list(TASKS):
+            ep = root / task / "demo_0"
+            if not (ep / "gt" / "ground_truth.json").is_file():
+                print(f"rendering {task} ...", file=sys.stderr)
+                make_episode(ep, task, resolution=parse_resolution(args.resolution))
+    eps = episode_dirs(root, tasks)
+    rows = []
+    for dirs in eps.values():
+        for ep in dirs:
+            if not (Path(ep) / "gt" / "ground_truth.json").is_file():
+                continue
+            print(f"evaluating {ep} ...", file=sys.stderr)
+            rows.append(evaluate_episode(ep, samples=args.samples, trajectory=not args.no_trajectory))
+    summary = _summary(rows)
+    out = Path(args.output) if args.output else root / "segmentation_eval.json"
+    out.write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1, default=str))
+    print(
+        "| task | object IoU | secondary IoU | hand IoU | t_start err | t_stop err | s/frame | traj t GT / ours (mm) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        g, o = r.get("traj_gt_masks"), r.get("traj_our_masks")
+        if g is not None and o is not None:
+            traj = f"{g['step_m'] * 1000:.1f} / {o['step_m'] * 1000:.1f} | "
+            traj += f"{g['translation_m'] * 1000:.1f} / {o['translation_m'] * 1000:.1f}"
+        else:
+            traj = f"{r.get('traj_error', '-')} | -"
+        print(
+            f"| {r['task']} | {_fmt(r['object_iou'])} | {_fmt(r.get('secondary_iou'))} | {_fmt(r['hand_iou'])} | "
+            f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | {r['seconds_per_frame']:.3f} | {traj} |"
+        )
+    print()
+    for key, v in summary.items():
+        print(f"- {key}: {_fmt(v)}")
+    print(f"\nwritten {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
