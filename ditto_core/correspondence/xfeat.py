@@ -154,8 +154,9 @@ class XFeatMatcher:
             mask_a: (H_a, W_a) bool.
 
         Returns:
-            Correspondences at XFeat keypoints (pixels); ``confidence`` is the LighterGlue match score, or for
-            mutual nearest neighbours the cosine similarity rescaled from [min_cossim, 1] to [0, 1].
+            Correspondences: ``points_a`` at XFeat keypoints inside ``mask_a``, ``points_b`` at the matched keypoints
+            refined to sub-pixel (with ``refine``); ``confidence`` is the LighterGlue match score, or for mutual
+            nearest neighbours the cosine similarity rescaled from [min_cossim, 1] to [0, 1].
         """
         import torch
 
