@@ -60,7 +60,7 @@ def serve(args: argparse.Namespace) -> int:
     app = create_app(settings)
     app.state.ditto.viewer_url = _start_viewer(settings)
     log.info("DITTO Studio on http://%s:%s (data: %s)", settings.host, settings.port, settings.data_dir.resolve())
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info")
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="info", access_log=settings.access_log)
     return 0
 
 

@@ -52,6 +52,7 @@ class Settings(BaseSettings):
     viewer: bool = True
     viewer_port: int = 8081
     blob_fsync: bool = True
+    access_log: bool = Field(default=False, description="log every request (costs ~10% throughput)")
 
     @property
     def resolved_database_url(self) -> str:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -26,6 +26,7 @@ __all__ = [
     "StateDep",
     "SettingsDep",
     "SessionDep",
+    "ReadSessionDep",
     "BlobsDep",
     "BackendDep",
     "require_token",
@@ -48,7 +49,8 @@ class AppState:
     viewer_url: str | None = None
 
 
-def get_state(request: Request) -> AppState:
+# The trivial dependencies are ``async``: a sync dependency costs a thread-pool round trip per request.
+async def get_state(request: Request) -> AppState:
     state: AppState = request.app.state.ditto
     return state
 
@@ -56,7 +58,7 @@ def get_state(request: Request) -> AppState:
 StateDep = Annotated[AppState, Depends(get_state)]
 
 
-def get_settings_dep(state: StateDep) -> Settings:
+async def get_settings_dep(state: StateDep) -> Settings:
     return state.settings
 
 
@@ -82,14 +84,27 @@ def get_session(request: Request, state: StateDep) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 
 
-def get_blobs(state: StateDep) -> BlobStore:
+async def get_read_session(state: StateDep) -> AsyncIterator[Session]:
+    """A read-only session for the hot ``async`` GET routes: SQLite reads in WAL mode never wait for
+    writers and take well under a millisecond, so they run on the event loop (no thread hop)."""
+    session = state.db.session(write=False)
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+ReadSessionDep = Annotated[Session, Depends(get_read_session, scope="function")]
+
+
+async def get_blobs(state: StateDep) -> BlobStore:
     return state.blobs
 
 
 BlobsDep = Annotated[BlobStore, Depends(get_blobs)]
 
 
-def get_backend(state: StateDep) -> JobBackend:
+async def get_backend(state: StateDep) -> JobBackend:
     return state.backend
 
 
@@ -98,7 +113,7 @@ BackendDep = Annotated[JobBackend, Depends(get_backend)]
 _bearer = HTTPBearer(auto_error=False, description="required when DITTO_API_TOKEN is set")
 
 
-def require_token(
+async def require_token(
     request: Request,
     state: StateDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],

@@ -112,8 +112,9 @@ def sample_demo_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any],
     work.mkdir(parents=True)
     try:
         progress(0.0, f"rendering the sample demonstration ({task})")
+        resolution = tuple(int(v) for v in params.get("resolution", (320, 240)))
         path = make_episode(
-            work, task, seed=int(params.get("seed", 0)), resolution=tuple(params.get("resolution", (320, 240)))
+            work, task, seed=int(params.get("seed", 0)), resolution=resolution, progress=progress.sub(0.0, 0.6)
         )
         rec = load_recording(path)
         demo_id = import_recording(

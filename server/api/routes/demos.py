@@ -8,7 +8,7 @@ from fastapi import APIRouter, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from server import schemas
-from server.api.deps import BackendDep, BlobsDep, Id, Index, Limit, Offset, SessionDep, StateDep
+from server.api.deps import BackendDep, BlobsDep, Id, Index, Limit, Offset, ReadSessionDep, SessionDep, StateDep
 from server.api.routes._blobs import IMAGE_RESPONSES, blob_response
 from server.errors import PayloadTooLarge, RequestInvalid, UnsupportedMediaType
 from server.services import demos as svc
@@ -74,7 +74,7 @@ def list_demos(session: SessionDep, offset: Offset = 0, limit: Limit = 100) -> l
 
 
 @router.get("/{demo_id}", response_model=schemas.DemoPublic)
-def get_demo(demo_id: Id, session: SessionDep) -> schemas.DemoPublic:
+async def get_demo(demo_id: Id, session: ReadSessionDep) -> schemas.DemoPublic:
     return svc.demo_public(session, svc.get_demo(session, demo_id))
 
 
@@ -95,19 +95,23 @@ def list_frames(demo_id: Id, session: SessionDep) -> list[schemas.FramePublic]:
 
 
 @router.get("/{demo_id}/frames/{index}/rgb", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def frame_rgb(demo_id: Id, index: Index, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+async def frame_rgb(demo_id: Id, index: Index, request: Request, session: ReadSessionDep, blobs: BlobsDep) -> Response:
     return blob_response(request, blobs, svc.get_frame(session, demo_id, index).rgb_sha, "image/png")
 
 
 @router.get("/{demo_id}/frames/{index}/depth", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def frame_depth(demo_id: Id, index: Index, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+async def frame_depth(
+    demo_id: Id, index: Index, request: Request, session: ReadSessionDep, blobs: BlobsDep
+) -> Response:
     """16-bit PNG, millimetres (``X-Depth-Scale`` metres per unit), 0 = invalid."""
     sha = svc.get_frame(session, demo_id, index).depth_sha
     return blob_response(request, blobs, sha, "image/png", headers={"X-Depth-Scale": str(DEPTH_SCALE_M)})
 
 
 @router.get("/{demo_id}/frames/{index}/thumbnail", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def frame_thumbnail(demo_id: Id, index: Index, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+async def frame_thumbnail(
+    demo_id: Id, index: Index, request: Request, session: ReadSessionDep, blobs: BlobsDep
+) -> Response:
     return blob_response(request, blobs, svc.get_frame(session, demo_id, index).thumb_sha, "image/jpeg")
 
 
@@ -117,7 +121,9 @@ def update_frame(demo_id: Id, index: Index, update: schemas.FrameUpdate, session
 
 
 @router.get("/{demo_id}/frames/{index}/masks/{kind}", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-def get_mask(demo_id: Id, index: Index, kind: str, request: Request, session: SessionDep, blobs: BlobsDep) -> Response:
+async def get_mask(
+    demo_id: Id, index: Index, kind: str, request: Request, session: ReadSessionDep, blobs: BlobsDep
+) -> Response:
     """8-bit PNG, 255 inside; header ``X-Mask-Source``: auto|prompt|imported|edited."""
     m = svc.get_mask(session, demo_id, index, kind)
     return blob_response(request, blobs, m.sha, "image/png", immutable=False, headers={"X-Mask-Source": m.source})

@@ -33,6 +33,6 @@ health_router.add_api_route("/healthz", _health, methods=["GET"], response_model
 
 
 @router.get("/viewer", response_model=schemas.ViewerInfo)
-def viewer(state: StateDep) -> schemas.ViewerInfo:
+async def viewer(state: StateDep) -> schemas.ViewerInfo:
     """URL of the viser 3D viewer started by ``ditto serve`` (null when it is not running)."""
     return schemas.ViewerInfo(url=state.viewer_url)

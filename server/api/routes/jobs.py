@@ -11,7 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
 from server import schemas
-from server.api.deps import BackendDep, Id, Limit, SessionDep, StateDep
+from server.api.deps import BackendDep, Id, Limit, ReadSessionDep, SessionDep, StateDep
 from server.services import jobs as svc
 from storage.models import JobKind, JobStatus
 
@@ -26,7 +26,7 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=schemas.JobPublic)
-def get_job(job_id: Id, session: SessionDep) -> schemas.JobPublic:
+async def get_job(job_id: Id, session: ReadSessionDep) -> schemas.JobPublic:
     return svc.job_public(svc.get_job(session, job_id))
 
 

@@ -1,0 +1,300 @@
+"""Load test of a real ``ditto serve`` on loopback (bounded in requests and time).
+
+    python -m server.loadtest [--clients 20] [--requests 40] [--frames 300] [--json out.json]
+
+Measures, against a fresh server process in a temporary data directory:
+
+1. the upload of a ``--frames``-frame 640x480 demonstration (generic layout .zip, streamed): wall time and
+   the API process's peak resident memory above idle (sampled every 10 ms and from ``VmHWM``);
+2. latency (p50/p95/p99) of ``GET /api/v1/demos/{id}`` and of frame thumbnails with ``--clients``
+   concurrent keep-alive clients, each making ``--requests`` requests of each kind;
+3. extraction of the same synthetic episode through the API (POST .../extract until the job is done, cold
+   and warm worker) against ``ditto extract`` (a fresh process, as a user runs it) and the bare core call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.client
+import json
+import os
+import random
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rss_kb(pid: int, key: str = "VmRSS") -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    return 0
+
+
+def _percentiles(xs: list[float]) -> dict[str, float]:
+    a = np.asarray(xs) * 1000.0
+    return {
+        "n": len(xs),
+        "p50_ms": float(np.percentile(a, 50)),
+        "p95_ms": float(np.percentile(a, 95)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "mean_ms": float(a.mean()),
+    }
+
+
+def make_generic_zip(path: Path, *, frames: int, width: int = 640, height: int = 480) -> int:
+    """A generic-layout episode (rgb/%05d.png, depth/%05d.png in mm, intrinsics.json) as a .zip; returns its size."""
+    import cv2
+
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    rng = np.random.default_rng(0)
+    noise = rng.integers(0, 24, size=(height, width, 3), dtype=np.uint8)
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as zf:
+        zf.writestr(
+            "episode/intrinsics.json",
+            json.dumps({"fx": 600.0, "fy": 600.0, "cx": width / 2 - 0.5, "cy": height / 2 - 0.5}),
+        )
+        for i in range(frames):
+            phase = i / max(frames, 1) * 6.28
+            base = np.stack(
+                [
+                    127 + 100 * np.sin(xx / 37.0 + phase),
+                    127 + 100 * np.cos(yy / 29.0 - phase),
+                    127 + 100 * np.sin((xx + yy) / 53.0),
+                ],
+                axis=-1,
+            ).astype(np.uint8)
+            rgb = np.asarray(cv2.add(base, noise), dtype=np.uint8)
+            depth = (700 + 150 * np.sin(xx / 80.0 + phase) + yy * 0.3).astype(np.uint16)
+            ok1, b1 = cv2.imencode(".png", rgb[..., ::-1], [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            ok2, b2 = cv2.imencode(".png", depth, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            assert ok1 and ok2
+            zf.writestr(f"episode/rgb/{i:05d}.png", b1.tobytes())
+            zf.writestr(f"episode/depth/{i:05d}.png", b2.tobytes())
+    return path.stat().st_size
+
+
+class _Server:
+    def __init__(self, data_dir: Path, port: int, *, workers: int = 1) -> None:
+        env = {**os.environ, "DITTO_WORKERS": str(workers), "PYTHONUNBUFFERED": "1"}
+        self.log = open(data_dir.parent / "server.log", "wb")  # noqa: SIM115 (closed in stop)
+        cmd = [sys.executable, "-m", "ditto_core.cli", "serve", "--port", str(port), "--data-dir", str(data_dir)]
+        self.proc = subprocess.Popen(
+            [*cmd, "--no-viewer", "--no-sample"], env=env, stdout=self.log, stderr=subprocess.STDOUT
+        )
+        self.base = f"http://127.0.0.1:{port}"
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 60:
+            try:
+                if httpx.get(self.base + "/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        raise RuntimeError("server did not start; see server.log")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self.log.close()
+
+
+def measure_upload(srv: _Server, archive: Path) -> dict[str, Any]:
+    pid = srv.proc.pid
+    time.sleep(1.0)
+    idle = _rss_kb(pid)
+    peak = [idle]
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            peak[0] = max(peak[0], _rss_kb(pid))
+            time.sleep(0.01)
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    t0 = time.perf_counter()
+    with open(archive, "rb") as f:
+        r = httpx.post(srv.base + "/api/v1/demos", files={"file": ("episode.zip", f, "application/zip")}, timeout=600)
+    wall = time.perf_counter() - t0
+    stop.set()
+    th.join()
+    r.raise_for_status()
+    hwm = _rss_kb(pid, "VmHWM")
+    return {
+        "demo_id": r.json()["id"],
+        "frames": r.json()["num_frames"],
+        "archive_mb": archive.stat().st_size / 1e6,
+        "wall_s": wall,
+        "idle_rss_mb": idle / 1024,
+        "peak_rss_above_idle_mb": (peak[0] - idle) / 1024,
+        "vmhwm_above_idle_mb": (hwm - idle) / 1024,
+    }
+
+
+def measure_latency(
+    base: str, demo_id: int, frames: int, *, clients: int, requests: int, limit_s: float
+) -> dict[str, Any]:
+    lat: dict[str, list[float]] = {"demo": [], "thumbnail": []}
+    errors: list[str] = []
+    lock = threading.Lock()
+    deadline = time.monotonic() + limit_s
+    barrier = threading.Barrier(clients)
+
+    host, port = base.removeprefix("http://").split(":")
+
+    def client(k: int) -> None:
+        # http.client: a keep-alive connection per client with little client-side CPU (httpx costs
+        # ~1 ms per request in Python, which on a 2-core machine would be measured as server latency).
+        rng = random.Random(k)
+        local: dict[str, list[float]] = {"demo": [], "thumbnail": []}
+        conn = http.client.HTTPConnection(host, int(port), timeout=30)
+        conn.request("GET", "/healthz")
+        conn.getresponse().read()
+        barrier.wait()
+        for _ in range(requests):
+            if time.monotonic() > deadline:
+                break
+            for kind, url in (
+                ("demo", f"/api/v1/demos/{demo_id}"),
+                ("thumbnail", f"/api/v1/demos/{demo_id}/frames/{rng.randrange(frames)}/thumbnail"),
+            ):
+                t0 = time.perf_counter()
+                conn.request("GET", url)
+                resp = conn.getresponse()
+                resp.read()
+                dt = time.perf_counter() - t0
+                if resp.status != 200:
+                    errors.append(f"{url}: {resp.status}")
+                local[kind].append(dt)
+        conn.close()
+        with lock:
+            for kind in lat:
+                lat[kind].extend(local[kind])
+
+    t0 = time.perf_counter()
+    threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    total = sum(len(v) for v in lat.values())
+    return {
+        "clients": clients,
+        "errors": len(errors),
+        "requests": total,
+        "throughput_rps": total / wall,
+        **{kind: _percentiles(v) for kind, v in lat.items() if v},
+    }
+
+
+def measure_extraction(base: str, work: Path) -> dict[str, Any]:
+    from ditto_core.io import load_recording, save_npz
+    from ditto_core.synthetic import SyntheticConfig, make_sequence
+    from ditto_core.trajectory import extract_trajectory
+
+    npz = work / "synthetic.npz"
+    save_npz(npz, make_sequence(SyntheticConfig(seed=0)).recording)  # 640x480, 40 frames
+    with open(npz, "rb") as f:
+        demo = httpx.post(base + "/api/v1/demos", files={"file": ("synthetic.npz", f)}, timeout=300).json()
+
+    def via_api() -> float:
+        t0 = time.perf_counter()
+        job = httpx.post(f"{base}/api/v1/demos/{demo['id']}/extract", json={}, timeout=30).json()
+        while job["status"] not in ("succeeded", "failed", "cancelled"):
+            time.sleep(0.02)
+            job = httpx.get(f"{base}/api/v1/jobs/{job['id']}", timeout=30).json()
+        if job["status"] != "succeeded":
+            raise RuntimeError(f"extract job {job['status']}: {job['error']}")
+        return time.perf_counter() - t0
+
+    def via_cli() -> float:
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "ditto_core.cli", "extract", str(npz), "-o", str(work / "traj.json"), "-q"],
+            check=True,
+            capture_output=True,
+        )
+        return time.perf_counter() - t0
+
+    def in_process() -> float:
+        rec = load_recording(npz)
+        t0 = time.perf_counter()
+        extract_trajectory(rec)
+        return time.perf_counter() - t0
+
+    api_cold = via_api()  # includes the worker's first imports
+    api_warm = [via_api() for _ in range(3)]
+    cli = [via_cli() for _ in range(3)]
+    core = [in_process() for _ in range(3)]
+    warm, cli_med, core_med = statistics.median(api_warm), statistics.median(cli), statistics.median(core)
+    return {
+        "episode": "ditto_core.synthetic 640x480, 40 frames, 11 sampled",
+        "api_cold_s": api_cold,
+        "api_warm_median_s": warm,
+        "cli_median_s": cli_med,
+        "core_in_process_median_s": core_med,
+        "api_vs_cli": warm / cli_med - 1.0,
+        "api_vs_core": warm / core_med - 1.0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m server.loadtest", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--clients", type=int, default=20)
+    ap.add_argument("--requests", type=int, default=40, help="requests of each kind per client")
+    ap.add_argument("--frames", type=int, default=300, help="frames of the uploaded 640x480 demonstration")
+    ap.add_argument("--time-limit", type=float, default=120.0, help="seconds for the latency phase at most")
+    ap.add_argument("--skip-extract", action="store_true")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    args = ap.parse_args(argv)
+
+    work = Path(tempfile.mkdtemp(prefix="ditto-loadtest-"))
+    archive = work / "episode.zip"
+    size = make_generic_zip(archive, frames=args.frames)
+    print(f"[loadtest] {args.frames}-frame 640x480 archive: {size / 1e6:.1f} MB", flush=True)
+    srv = _Server(work / "data", _free_port())
+    results: dict[str, Any] = {"machine": {"cpus": os.cpu_count()}}
+    try:
+        results["upload"] = up = measure_upload(srv, archive)
+        print(f"[loadtest] upload: {json.dumps(up)}", flush=True)
+        results["latency"] = lat = measure_latency(
+            srv.base, up["demo_id"], up["frames"], clients=args.clients, requests=args.requests, limit_s=args.time_limit
+        )
+        print(f"[loadtest] latency: {json.dumps(lat)}", flush=True)
+        if not args.skip_extract:
+            results["extraction"] = ex = measure_extraction(srv.base, work)
+            print(f"[loadtest] extraction: {json.dumps(ex)}", flush=True)
+    finally:
+        srv.stop()
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    import shutil
+
+    shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
