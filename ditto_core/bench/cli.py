@@ -75,3 +75,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--pairs", type=int, default=10, help="within-demo frame pairs per demonstration (default 10)")
     e.add_argument("--frames", type=int, default=11, help="sampled trajectory frames T (default 11, the paper's)")
     e.set_defaults(func=_eval)
+    __import__("ditto_core.sim.bench", fromlist=["register_bench_sim"]).register_bench_sim(sub)  # ditto bench sim

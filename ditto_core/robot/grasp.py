@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ditto_core.camera import Intrinsics
 from ditto_core.errors import InvalidConfig, MissingWeights, NoReachableGrasp
 
 __all__ = [
@@ -129,7 +130,7 @@ class FreeSpace:
     query points.
     """
 
-    def __init__(self, depth: np.ndarray, K: object, T_frame_cam: np.ndarray, *, margin: float = 0.015) -> None:
+    def __init__(self, depth: np.ndarray, K: Intrinsics, T_frame_cam: np.ndarray, *, margin: float = 0.015) -> None:
         self.depth = np.asarray(depth, dtype=np.float64)
         self.K = K
         self.T_cam_frame = np.linalg.inv(np.asarray(T_frame_cam, dtype=np.float64))
@@ -142,8 +143,8 @@ class FreeSpace:
         h, w = self.depth.shape
         z = p[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.round(K.fx * p[:, 0] / z + K.cx)  # type: ignore[attr-defined]
-            v = np.round(K.fy * p[:, 1] / z + K.cy)  # type: ignore[attr-defined]
+            u: np.ndarray = np.round(K.fx * p[:, 0] / z + K.cx)
+            v: np.ndarray = np.round(K.fy * p[:, 1] / z + K.cy)
         inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
         out = np.zeros(len(p), dtype=bool)
         idx = np.nonzero(inside)[0]

@@ -1,0 +1,64 @@
+"""One simulated episode end to end: demo (given or the benchmark's) -> live scene -> warp -> robot run.
+
+Shared by ``ditto sim run`` and ``ditto bench sim``; the API's run service calls
+:func:`ditto_core.sim.run_on_robot` directly with its own WARPED document.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ditto_core.documents import PhaseOutcome, RunDocument, RunPhases, TrajDocument
+from ditto_core.errors import DittoError
+from ditto_core.recording import Recording
+from ditto_core.sim.live import LiveScene
+from ditto_core.sim.run import RunConfig, run_on_robot
+
+__all__ = ["run_episode"]
+
+Progress = Callable[[float, str], None]
+
+
+def run_episode(
+    traj: TrajDocument,
+    demo: Recording,
+    live: LiveScene,
+    out_dir: str | Path,
+    *,
+    config: RunConfig | None = None,
+    progress: Progress | None = None,
+) -> tuple[RunDocument, object | None]:
+    """Warp ``traj`` onto ``live`` (the API's code path) and execute it; returns (RUN, WARPED or None).
+
+    A :class:`~ditto_core.errors.DittoError` of the warp becomes a RUN document whose warp phase failed.
+    Writes ``out_dir/result.json``, ``out_dir/warped.json`` and ``out_dir/run.mp4``.
+    """
+    from ditto_core.warp import warp_trajectory
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report = progress or (lambda f, s: None)
+    t0 = time.perf_counter()
+    report(0.0, "warping the demonstration onto the live view")
+    try:
+        warped = warp_trajectory(traj, demo, live.recording, progress=lambda f, s: report(0.2 * f, s))
+    except DittoError as exc:
+        na = PhaseOutcome(ok=False, reason="not attempted")
+        doc = RunDocument(
+            task=live.task,
+            seed=live.seed,
+            success=False,
+            phases=RunPhases(warp=PhaseOutcome(ok=False, reason=str(exc)), grasp=na, motion=na, task=na),
+            timings={"warp": time.perf_counter() - t0},
+        )
+        (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
+        return doc, None
+    t_warp = time.perf_counter() - t0
+    (out / "warped.json").write_text(json.dumps(warped.model_dump(mode="json")))
+    doc = run_on_robot(warped, live, out_dir=out, progress=lambda f, s: report(0.2 + 0.8 * f, s), config=config)
+    doc = doc.model_copy(update={"timings": {"warp": t_warp, **doc.timings}})
+    (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
+    return doc, warped
