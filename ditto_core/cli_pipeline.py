@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -166,7 +167,8 @@ def _bench(args: argparse.Namespace) -> int:
         raise InvalidConfig(f"--repeats must be >= 1, got {args.repeats}")
     ecfg = ExtractConfig(frames=args.frames, method=args.method)
     wcfg = WarpConfig(method=args.warp_method, detect=args.detect)
-    ext, wrp = [], []
+    ext, wrp, ext_cpu, wrp_cpu = [], [], [], []
+    load_before = os.getloadavg()[0]
     stages: dict[str, list[float]] = {}
     traj = None
     from ditto_core.correspondence import get_method
@@ -176,14 +178,16 @@ def _bench(args: argparse.Namespace) -> int:
     for r in range(args.repeats):
         # Fresh loads each repeat: file reading and decoding count as pipeline time.
         rec = load_recording(args.episode)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         traj = extract_trajectory(rec, ecfg, matcher=within)
         ext.append(time.perf_counter() - t0)
+        ext_cpu.append(time.process_time() - c0)
         demo = load_recording(args.episode)
         live = load_recording(args.live or args.episode)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         w = warp_trajectory(traj, demo, live, wcfg, matcher=between)
         wrp.append(time.perf_counter() - t0)
+        wrp_cpu.append(time.process_time() - c0)
         for k, v in {
             **{f"extract.{k}": v for k, v in traj.timings.items()},
             **{f"warp.{k}": v for k, v in w.timings.items()},
@@ -202,6 +206,11 @@ def _bench(args: argparse.Namespace) -> int:
         "repeats": args.repeats,
         "extraction_median_s": statistics.median(ext),
         "warping_median_s": statistics.median(wrp),
+        # CPU seconds of this process (all threads): less sensitive to other processes on a shared machine
+        "extraction_cpu_median_s": statistics.median(ext_cpu),
+        "warping_cpu_median_s": statistics.median(wrp_cpu),
+        "load_average_1min": [load_before, os.getloadavg()[0]],
+        "cpu_count": os.cpu_count(),
         "stages_median_s": {k: statistics.median(v) for k, v in sorted(stages.items())},
     }
     if args.json:
@@ -210,10 +219,14 @@ def _bench(args: argparse.Namespace) -> int:
         print(
             f"episode {result['episode']} ({result['resolution']}, {result['frames']} frames), {args.repeats} repeats"
         )
-        print("| stage | method | median [s] |")
-        print("|---|---|---|")
-        print(f"| extraction | {result['extract_method']} | {result['extraction_median_s']:.3f} |")
-        print(f"| warping | {result['warp_method']} | {result['warping_median_s']:.3f} |")
+        print(f"load average {load_before:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+        print("| stage | method | median wall [s] | median CPU [s] |")
+        print("|---|---|---|---|")
+        for stage, method, wall, cpu in (
+            ("extraction", result["extract_method"], result["extraction_median_s"], result["extraction_cpu_median_s"]),
+            ("warping", result["warp_method"], result["warping_median_s"], result["warping_cpu_median_s"]),
+        ):
+            print(f"| {stage} | {method} | {wall:.3f} | {cpu:.3f} |")
     return 0
 
 
