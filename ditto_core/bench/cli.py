@@ -43,6 +43,8 @@ def _eval(args: argparse.Namespace) -> int:
         between_methods=tuple(methods) if methods else EvalConfig().between_methods,
         pairs_per_demo=args.pairs,
         frames=args.frames,
+        within_modes=tuple(args.within_modes),
+        max_live_per_demo=args.max_live,
     )
     t0 = time.perf_counter()
     out = evaluate(args.data_dir, args.output, cfg, tasks=_tasks(args.tasks) if args.tasks else None)
@@ -74,5 +76,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--tasks", nargs="+", help="only these tasks")
     e.add_argument("--pairs", type=int, default=10, help="within-demo frame pairs per demonstration (default 10)")
     e.add_argument("--frames", type=int, default=11, help="sampled trajectory frames T (default 11, the paper's)")
+    e.add_argument(
+        "--within-modes",
+        nargs="+",
+        default=["full"],
+        choices=["full", "pipeline"],
+        help="Table I(a) modes: full = whole images (the paper), pipeline = crop + fill as extraction does",
+    )
+    e.add_argument("--max-live", type=int, default=None, help="at most this many live demos per demo (default all)")
     e.set_defaults(func=_eval)
     __import__("ditto_core.sim.bench", fromlist=["register_bench_sim"]).register_bench_sim(sub)  # ditto bench sim

@@ -53,7 +53,7 @@ class EvalConfig:
     within_methods: tuple[str, ...] = DEFAULT_METHODS
     between_methods: tuple[str, ...] = DEFAULT_METHODS
     # Table I(a) modes: "full" (the paper: whole images) and/or "pipeline" (crop + fill outside the masks).
-    within_modes: tuple[Literal["full", "pipeline"], ...] = ("full", "pipeline")
+    within_modes: tuple[Literal["full", "pipeline"], ...] = ("full",)
     # The extraction method(s) whose trajectories feed Table II and the GT errors (the pipeline default: dis).
     extract_methods: tuple[str, ...] = ("dis",)
     # Sampled frames T (the paper's 11) and at most this many within-demo pairs per demo (consecutive samples).

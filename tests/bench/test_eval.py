@@ -19,7 +19,9 @@ pytestmark = pytest.mark.slow
 
 
 def test_evaluate_tiny_benchmark(tiny_bench: Path, tmp_path: Path) -> None:
-    cfg = EvalConfig(within_methods=("dis",), between_methods=("dis", "sift"), pairs_per_demo=4)
+    cfg = EvalConfig(
+        within_methods=("dis",), between_methods=("dis", "sift"), within_modes=("full", "pipeline"), pairs_per_demo=4
+    )
     out = evaluate(tiny_bench, tmp_path / "res", cfg, show_bar=False)
     for name in ("results.json", "results.md", "table_I_a_rate.png", "table_II_rot.png", "gt_warp_trans_end.png"):
         assert (out / name).is_file(), name
