@@ -217,7 +217,10 @@ def measure_extraction(base: str, work: Path) -> dict[str, Any]:
     npz = work / "synthetic.npz"
     save_npz(npz, make_sequence(SyntheticConfig(seed=0)).recording)  # 640x480, 40 frames
     with open(npz, "rb") as f:
-        demo = httpx.post(base + "/api/v1/demos", files={"file": ("synthetic.npz", f)}, timeout=300).json()
+        r = httpx.post(base + "/api/v1/demos", files={"file": ("synthetic.npz", f)}, timeout=300)
+    if r.status_code != 201:
+        raise RuntimeError(f"upload of the synthetic episode failed: {r.status_code} {r.text}")
+    demo = r.json()
 
     def via_api() -> float:
         t0 = time.perf_counter()

@@ -33,9 +33,14 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(default=2 * 1024**3, description="largest accepted upload body")
     max_zip_entries: int = 100_000
     max_unzipped_bytes: int = Field(default=8 * 1024**3, description="total uncompressed size of an archive")
-    max_zip_ratio: float = Field(default=200.0, description="largest uncompressed/compressed ratio of one entry")
+    # Deflate cannot exceed ~1030:1, so 1000 refuses only degenerate entries (or bzip2/lzma bombs); the
+    # total size above is the real bound.
+    max_zip_ratio: float = Field(
+        default=1000.0, description="largest uncompressed/compressed ratio of an entry > 1 MiB"
+    )
     max_mask_bytes: int = 16 * 1024**2
     thumbnail_width: int = 160
+    import_threads: int = Field(default=2, ge=1, description="threads that encode frames of an upload")
 
     # Jobs
     job_backend: Literal["pool", "celery"] = "pool"

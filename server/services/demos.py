@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,49 +102,59 @@ def encode_recording(
             out.created.append(sha)
         return sha
 
-    try:
-        for i in range(n):
-            where = f"{rec.source}: frame {i}"
-            try:
-                rgb = np.asarray(rec.rgb(i))
-                depth = np.asarray(rec.depth(i))
-            except DittoError:
-                raise
-            except Exception as exc:  # a loader failing on damaged data is still the upload's fault
-                raise InvalidRecording(f"{where}: unreadable ({type(exc).__name__}: {exc})") from None
-            if rgb.shape != (*shape, 3) or rgb.dtype != np.uint8:
-                raise InvalidRecording(
-                    f"{where}: rgb is {rgb.shape} {rgb.dtype}, expected ({shape[0]}, {shape[1]}, 3) uint8"
-                )
-            if depth.shape != shape:
-                raise InvalidRecording(
-                    f"{where}: depth is {depth.shape[1] if depth.ndim > 1 else '?'}x{depth.shape[0]}, "
-                    f"rgb is {shape[1]}x{shape[0]}"
-                )
-            ef = EncodedFrame(
-                index=i,
-                rgb_sha=put(media.encode_rgb(rgb)),
-                depth_sha=put(media.encode_depth(depth)),
-                thumb_sha=put(media.encode_thumbnail(rgb, settings.thumbnail_width)),
+    def encode_one(i: int) -> EncodedFrame:
+        where = f"{rec.source}: frame {i}"
+        try:
+            rgb = np.asarray(rec.rgb(i))
+            depth = np.asarray(rec.depth(i))
+        except DittoError:
+            raise
+        except Exception as exc:  # a loader failing on damaged data is still the upload's fault
+            raise InvalidRecording(f"{where}: unreadable ({type(exc).__name__}: {exc})") from None
+        if rgb.shape != (*shape, 3) or rgb.dtype != np.uint8:
+            raise InvalidRecording(
+                f"{where}: rgb is {rgb.shape} {rgb.dtype}, expected ({shape[0]}, {shape[1]}, 3) uint8"
             )
-            if masks:
-                for kind in MaskKind:
-                    try:
-                        m = rec.mask(kind, i)
-                    except DittoError:
-                        raise
-                    except Exception as exc:
-                        raise InvalidRecording(f"{where}: unreadable {kind.value} mask ({exc})") from None
-                    if m is None:
-                        continue
-                    m = np.asarray(m, dtype=bool)
-                    if m.shape != shape:
-                        raise InvalidRecording(f"{where}: {kind.value} mask is {m.shape}, expected {shape}")
-                    if m.any():
-                        ef.masks[kind.value] = put(media.encode_mask(m))
-            out.frames.append(ef)
-            if progress is not None and (i % 10 == 0 or i == n - 1):
-                progress((i + 1) / n, f"stored frame {i + 1}/{n}")
+        if depth.shape != shape:
+            raise InvalidRecording(
+                f"{where}: depth is {depth.shape[1] if depth.ndim > 1 else '?'}x{depth.shape[0]}, "
+                f"rgb is {shape[1]}x{shape[0]}"
+            )
+        ef = EncodedFrame(
+            index=i,
+            rgb_sha=put(media.encode_rgb(rgb)),
+            depth_sha=put(media.encode_depth(depth)),
+            thumb_sha=put(media.encode_thumbnail(rgb, settings.thumbnail_width)),
+        )
+        if masks:
+            for kind in MaskKind:
+                try:
+                    m = rec.mask(kind, i)
+                except DittoError:
+                    raise
+                except Exception as exc:
+                    raise InvalidRecording(f"{where}: unreadable {kind.value} mask ({exc})") from None
+                if m is None:
+                    continue
+                m = np.asarray(m, dtype=bool)
+                if m.shape != shape:
+                    raise InvalidRecording(f"{where}: {kind.value} mask is {m.shape}, expected {shape}")
+                if m.any():
+                    ef.masks[kind.value] = put(media.encode_mask(m))
+        return ef
+
+    # A few threads (OpenCV's PNG codec releases the GIL); only that many frames are in memory at once.
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, settings.import_threads), thread_name_prefix="import") as ex:
+            try:
+                for ef in ex.map(encode_one, range(n)):
+                    out.frames.append(ef)
+                    i = ef.index
+                    if progress is not None and (i % 10 == 0 or i == n - 1):
+                        progress((i + 1) / n, f"stored frame {i + 1}/{n}")
+            except BaseException:
+                ex.shutdown(wait=True, cancel_futures=True)
+                raise
     except BaseException:
         out.discard(blobs)
         raise

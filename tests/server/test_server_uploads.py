@@ -76,9 +76,9 @@ def test_upload_every_layout_round_trips(client: TestClient, episodes: Episodes,
     assert list(client.app.state.ditto.settings.tmp_dir.iterdir()) == []  # type: ignore[attr-defined]
 
 
-def _zip(entries: dict[str, bytes], *, symlink: str | None = None) -> bytes:
+def _zip(entries: dict[str, bytes], *, symlink: str | None = None, method: int = zipfile.ZIP_DEFLATED) -> bytes:
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+    with zipfile.ZipFile(buf, "w", method) as zf:
         for name, data in entries.items():
             zf.writestr(name, data)
         if symlink:
@@ -119,7 +119,7 @@ def _bad_inputs(ep: Episodes) -> list[tuple[str, str, bytes, str, int, str]]:
         (
             "zip bomb",
             "bomb.zip",
-            _zip({"ep/depth/00000.npy": bytes(8 * 1024 * 1024)}),
+            _zip({"ep/depth/00000.npy": bytes(16 * 1024 * 1024)}, method=zipfile.ZIP_BZIP2),
             "application/zip",
             400,
             "(zip bomb?)",
