@@ -106,7 +106,7 @@ def _progress_bar(enabled: bool, desc: str) -> Iterator[Callable[[float, str], N
         return
     from tqdm import tqdm
 
-    bar = tqdm(total=100, desc=desc, unit="%", file=sys.stderr, leave=False, bar_format="{l_bar}{bar}| {postfix}")
+    bar = tqdm(total=100, desc=desc, file=sys.stderr, leave=False, bar_format="{percentage:3.0f}%|{bar:20}| {desc}")
     state = {"n": 0}
 
     def update(fraction: float, stage: str) -> None:
@@ -114,7 +114,7 @@ def _progress_bar(enabled: bool, desc: str) -> Iterator[Callable[[float, str], N
         if n > state["n"]:
             bar.update(n - state["n"])
             state["n"] = n
-        bar.set_postfix_str(stage)
+        bar.set_description_str(f"{desc}: {stage}")
 
     try:
         yield update
@@ -124,7 +124,8 @@ def _progress_bar(enabled: bool, desc: str) -> Iterator[Callable[[float, str], N
 
 def _extract(args: argparse.Namespace) -> int:
     cfg = ExtractConfig(frames=args.frames, method=args.method)
-    rec = load_recording(args.episode)
+    # absolute, so that `ditto warp` finds the demonstration from any working directory
+    rec = load_recording(Path(args.episode).resolve())
     with _progress_bar(not args.quiet, "extract") as progress:
         doc = extract_trajectory(rec, cfg, bad_frames=parse_frame_list(args.bad_frames), progress=progress)
     write_document(args.output, doc)
