@@ -31,7 +31,15 @@ from ditto_core.mixing import MIXING_NAMES
 from ditto_core.trajectory import ExtractConfig, extract_trajectory
 from ditto_core.warp import WarpConfig, warp_trajectory
 
-__all__ = ["register", "parse_frame_list", "read_traj", "write_document", "document_schemas", "export_schemas"]
+__all__ = [
+    "register",
+    "parse_frame_list",
+    "read_traj",
+    "write_document",
+    "document_schemas",
+    "export_schemas",
+    "parse_options",
+]
 
 
 def parse_frame_list(text: str | None) -> list[int]:
@@ -56,6 +64,21 @@ def parse_frame_list(text: str | None) -> list[int]:
     if any(f < 0 for f in out):
         raise InvalidConfig(f"--bad-frames must be >= 0, got {text!r}")
     return sorted(set(out))
+
+
+def parse_options(items: list[str] | None) -> dict[str, object]:
+    """``["rotations=1", "preset=fast"]`` -> ``{"rotations": 1, "preset": "fast"}`` (values parsed as JSON
+    when possible, else kept as strings); raises InvalidConfig on an item without ``=``."""
+    out: dict[str, object] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InvalidConfig(f"options must look like KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out
 
 
 def read_traj(path: str | Path) -> TrajDocument:
@@ -123,7 +146,7 @@ def _progress_bar(enabled: bool, desc: str) -> Iterator[Callable[[float, str], N
 
 
 def _extract(args: argparse.Namespace) -> int:
-    cfg = ExtractConfig(frames=args.frames, method=args.method)
+    cfg = ExtractConfig(frames=args.frames, method=args.method, method_options=parse_options(args.option))
     # absolute, so that `ditto warp` finds the demonstration from any working directory
     rec = load_recording(Path(args.episode).resolve())
     with _progress_bar(not args.quiet, "extract") as progress:
@@ -148,7 +171,9 @@ def _warp(args: argparse.Namespace) -> int:
         )
     demo = load_recording(demo_path)
     live = load_recording(args.live)
-    cfg = WarpConfig(method=args.method, detect=args.detect, mixing=args.mixing)
+    cfg = WarpConfig(
+        method=args.method, detect=args.detect, mixing=args.mixing, method_options=parse_options(args.option)
+    )
     with _progress_bar(not args.quiet, "warp") as progress:
         doc = warp_trajectory(traj, demo, live, cfg, live_frame=args.live_frame, progress=progress)
     write_document(args.output, doc)
@@ -166,16 +191,16 @@ def _warp(args: argparse.Namespace) -> int:
 def _bench(args: argparse.Namespace) -> int:
     if args.repeats < 1:
         raise InvalidConfig(f"--repeats must be >= 1, got {args.repeats}")
-    ecfg = ExtractConfig(frames=args.frames, method=args.method)
-    wcfg = WarpConfig(method=args.warp_method, detect=args.detect)
+    ecfg = ExtractConfig(frames=args.frames, method=args.method, method_options=parse_options(args.option))
+    wcfg = WarpConfig(method=args.warp_method, detect=args.detect, method_options=parse_options(args.warp_option))
     ext, wrp, ext_cpu, wrp_cpu = [], [], [], []
     load_before = os.getloadavg()[0]
     stages: dict[str, list[float]] = {}
     traj = None
     from ditto_core.correspondence import get_method
 
-    within = get_method(ecfg.method)
-    between = get_method(wcfg.method if not wcfg.detect else wcfg.method + "+detect")
+    within = get_method(ecfg.method, **dict(ecfg.method_options))
+    between = get_method(wcfg.method if not wcfg.detect else wcfg.method + "+detect", **dict(wcfg.method_options))
     for r in range(args.repeats):
         # Fresh loads each repeat: file reading and decoding count as pipeline time.
         rec = load_recording(args.episode)
@@ -242,6 +267,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("episode", metavar="EPISODE_DIR", help="the demonstration (directory or .npz)")
     p.add_argument("-o", "--output", required=True, metavar="TRAJ.json", help="where to write the TRAJ document")
     p.add_argument("--method", default="dis", help="correspondence method within the demo (default: dis)")
+    p.add_argument(
+        "-O",
+        "--option",
+        action="append",
+        metavar="KEY=VALUE",
+        help="an option of the correspondence method, e.g. -O preset=fast (repeatable)",
+    )
     p.add_argument("--frames", type=int, default=11, help="number of sampled frames T (default: 11)")
     p.add_argument("--bad-frames", default="", metavar="LIST", help="frames to skip, e.g. 3,7 or 9-11")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
@@ -257,6 +289,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("live", metavar="LIVE_DIR", help="the live observation (directory or .npz)")
     p.add_argument("-o", "--output", required=True, metavar="WARPED.json", help="where to write the WARPED document")
     p.add_argument("--method", default="xfeat", help="correspondence method demo -> live (default: xfeat)")
+    p.add_argument(
+        "-O", "--option", action="append", metavar="KEY=VALUE", help="an option of the method, e.g. -O rotations=1"
+    )
     p.add_argument("--detect", action="store_true", help="re-detect the objects first (CNOS-like crops)")
     p.add_argument("--live-frame", type=int, default=0, help="which live frame to use (default: 0)")
     p.add_argument("--mixing", choices=MIXING_NAMES, default="gaussian", help="trajectory blending (default: gaussian)")
@@ -274,7 +309,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--live", default=None, metavar="LIVE_DIR", help="live observation (default: the episode)")
     p.add_argument("--method", default="dis")
+    p.add_argument("-O", "--option", action="append", metavar="KEY=VALUE", help="option of --method (repeatable)")
     p.add_argument("--warp-method", default="xfeat")
+    p.add_argument("--warp-option", action="append", metavar="KEY=VALUE", help="option of --warp-method (repeatable)")
     p.add_argument("--detect", action="store_true")
     p.add_argument("--frames", type=int, default=11)
     p.add_argument("--json", action="store_true", help="print the result as JSON")

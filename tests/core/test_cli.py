@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ditto_core.cli import main
-from ditto_core.cli_pipeline import parse_frame_list
+from ditto_core.cli_pipeline import parse_frame_list, parse_options
 from ditto_core.documents import TrajDocument, WarpedDocument
 from ditto_core.errors import InvalidConfig
 from ditto_core.io import load_recording, save_episode
@@ -109,3 +109,14 @@ def test_parse_frame_list() -> None:
     assert parse_frame_list("") == []
     with pytest.raises(InvalidConfig):
         parse_frame_list("5-2")
+
+
+def test_parse_options_and_bad_option(
+    dirs: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert parse_options(["rotations=1", "preset=fast", "x=[1, 2]"]) == {"rotations": 1, "preset": "fast", "x": [1, 2]}
+    with pytest.raises(InvalidConfig, match="KEY=VALUE"):
+        parse_options(["oops"])
+    demo, _ = dirs
+    assert main(["extract", str(demo), "-o", str(tmp_path / "t.json"), "-O", "nope=1", "-q"]) == 2
+    assert "unknown option(s) nope for correspondence method 'dis'" in capsys.readouterr().err
