@@ -52,6 +52,7 @@ def serve(args: argparse.Namespace) -> int:
     from server.settings import get_settings
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("alembic").setLevel(logging.WARNING)
     settings = get_settings(host=args.host, port=args.port, data_dir=args.data_dir)
     if args.no_viewer:
         settings.viewer = False
