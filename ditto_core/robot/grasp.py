@@ -103,8 +103,11 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     p = p[np.all(np.isfinite(p), axis=1)]
     if len(p) == 0:
         return p
-    keys = np.floor(p / voxel).astype(np.int64)
-    _, idx = np.unique(keys, axis=0, return_index=True)
+    k = np.floor(p / voxel).astype(np.int64)
+    k -= k.min(axis=0)
+    span = k.max(axis=0) + 1
+    keys = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]  # one integer per cell: 1-D unique is fast
+    _, idx = np.unique(keys, return_index=True)
     return p[np.sort(idx)]
 
 
@@ -219,14 +222,18 @@ def sample_antipodal_grasps(
         )
     normals = estimate_normals(obj, viewpoint) if object_normals is None else np.asarray(object_normals)
     centroid = obj.mean(axis=0)
-    scene = voxel_downsample(scene_points, cfg.voxel)
+    scene = np.asarray(scene_points, dtype=np.float64).reshape(-1, 3)
     scene = scene[np.linalg.norm(scene - centroid, axis=1) < cfg.scene_radius]
+    scene = voxel_downsample(scene, cfg.voxel)
     cos_cone = np.cos(np.deg2rad(cfg.friction_cone_deg))
     half_open = g.max_opening / 2
     out: list[Grasp] = []
     for R in _approach_frames(cfg):
         Po = (obj - centroid) @ R  # object in the rotated frame (x width, y closing, z approach)
         Ps = (scene - centroid) @ R
+        # only the slab the hand can sweep matters for this orientation (keeps the checks cheap)
+        reach_x = g.palm_half_x + max(abs(x) for x in cfg.x_offsets) + cfg.collision_margin
+        Ps = Ps[(np.abs(Ps[:, 0]) < reach_x) & (np.abs(Ps[:, 1]) < g.palm_half_y + g.max_opening)]
         No = normals @ R
         for cx in cfg.x_offsets:
             col = np.abs(Po[:, 0] - cx) < g.pad_half_width

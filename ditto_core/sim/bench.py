@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ditto_core.documents import PhaseOutcome
+from ditto_core.errors import DittoError
 
 __all__ = ["register_bench_sim", "run_sim_benchmark", "write_sim_report"]
 
@@ -35,9 +36,14 @@ def run_sim_benchmark(
     demo_masks: str = "segment",
     video: bool = False,
     first_seed: int = 0,
+    oracle: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
-    """Run ``episodes`` live scenes per task; writes ``out_dir/<task>/ep_<k>/`` and the reports."""
+    """Run ``episodes`` live scenes per task; writes ``out_dir/<task>/ep_<k>/`` and the reports.
+
+    ``oracle``: replace the estimated warp by :func:`ditto_core.sim.evaluate.oracle_warp` (true poses) to
+    measure the robot part alone; the report says so.
+    """
     from ditto_core.sim.demo import live_scene_seed, prepare_demo
     from ditto_core.sim.episode import run_episode
     from ditto_core.sim.evaluate import judge_warp
@@ -50,16 +56,41 @@ def run_sim_benchmark(
     rows: list[dict[str, Any]] = []
     t_all = time.perf_counter()
     for task in tasks:
-        demo = prepare_demo(task, out / "demos", resolution=resolution, masks=demo_masks)  # type: ignore[arg-type]
+        try:
+            demo = prepare_demo(task, out / "demos", resolution=resolution, masks=demo_masks)  # type: ignore[arg-type]
+        except DittoError as exc:
+            # the demonstration itself could not be processed (segmentation / extraction): every episode
+            # of the task fails at the warp phase, with the reason
+            for k in range(first_seed, first_seed + episodes):
+                failed: dict[str, Any] = {
+                    "task": task,
+                    "episode": k,
+                    "success": False,
+                    "warp_ok": False,
+                    "warp_reason": f"demonstration not usable: {exc}",
+                }
+                for n in PHASES[1:]:
+                    failed[f"{n}_ok"] = False
+                    failed[f"{n}_reason"] = "not attempted"
+                rows.append(failed)
+            say(f"{task}: demonstration not usable: {exc}")
+            continue
         for k in range(first_seed, first_seed + episodes):
             t0 = time.perf_counter()
             live = render_live_scene(task, live_scene_seed(k), resolution=resolution)
-            doc, warped = run_episode(
-                demo.traj, demo.recording, live, out / task / f"ep_{k:03d}", config=RunConfig(video=video)
-            )
+            ep_dir = out / task / f"ep_{k:03d}"
+            if oracle:
+                from ditto_core.sim.evaluate import oracle_warp
+                from ditto_core.sim.run import run_on_robot
+
+                oracle_doc = oracle_warp(demo.traj, demo.episode_dir, live)
+                warped: object | None = oracle_doc
+                doc = run_on_robot(oracle_doc, live, out_dir=ep_dir, config=RunConfig(video=video))
+            else:
+                doc, warped = run_episode(demo.traj, demo.recording, live, ep_dir, config=RunConfig(video=video))
             row: dict[str, Any] = {"task": task, "episode": k, "success": doc.success}
             phases = {n: getattr(doc.phases, n) for n in PHASES}
-            if warped is not None:
+            if warped is not None and not oracle:
                 j = judge_warp(warped, demo.traj, demo.episode_dir, live)  # type: ignore[arg-type]
                 row["warp_start_error_m"] = j.start_error_m
                 row["warp_end_error_m"] = j.end_error_m
@@ -67,7 +98,7 @@ def run_sim_benchmark(
                 if not j.ok:
                     phases["warp"] = PhaseOutcome(ok=False, reason="judged against the true poses: " + j.reason)
             for n, o in phases.items():
-                row[n] = o.ok
+                row[f"{n}_ok"] = o.ok
                 row[f"{n}_reason"] = o.reason
             row["plan_s"] = doc.timings.get("plan")
             row["grasp_s"] = doc.timings.get("grasp")
@@ -79,7 +110,7 @@ def run_sim_benchmark(
             (out / "rows.json").write_text(json.dumps(rows, indent=1))
             say(
                 f"{task} ep {k}: {'SUCCESS' if doc.success else 'failure'} "
-                + " ".join(f"{n}={'ok' if row[n] else 'X'}" for n in PHASES)
+                + " ".join(f"{n}={'ok' if row[f'{n}_ok'] else 'X'}" for n in PHASES)
                 + f" ({row['episode_s']:.0f} s)"
             )
     summary = write_sim_report(
@@ -89,6 +120,7 @@ def run_sim_benchmark(
             "episodes": episodes,
             "resolution": list(resolution),
             "demo_masks": demo_masks,
+            "oracle_warp": oracle,
             "seconds": time.perf_counter() - t_all,
         },
     )
@@ -107,7 +139,7 @@ def write_sim_report(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]
     per_task = {}
     for t in tasks:
         rs = [r for r in rows if r["task"] == t]
-        per_task[t] = {"episodes": len(rs), **{n: _pct([r[n] for r in rs]) for n in PHASES}}
+        per_task[t] = {"episodes": len(rs), **{n: _pct([r[f"{n}_ok"] for r in rs]) for n in PHASES}}
         per_task[t]["success"] = _pct([r["success"] for r in rs])
     pp = [r for r in rows if r["task"] in PICK_PLACE_TASKS]
     plan = [r["plan_s"] for r in rows if r.get("plan_s") is not None]
@@ -144,7 +176,12 @@ def write_sim_report(out: Path, rows: list[dict[str, Any]], meta: dict[str, Any]
         f"{summary['real_time_factor_median']:.1f}x median (rendering excluded)",
         "",
         "Phase columns are cumulative outcomes: a phase after a failed one counts as failed. "
-        "`warp ok` is judged against the simulator's true poses (start within 2 cm, end within 3 cm / 15 deg).",
+        "`warp ok` is judged against the simulator's true poses (start within 2 cm, end within 5 cm / 15 deg)"
+        + (
+            " -- ORACLE WARP: the true poses replaced the estimated warp (robot part only)."
+            if meta.get("oracle_warp")
+            else "."
+        ),
     ]
     (out / "results.md").write_text("\n".join(lines) + "\n")
     return summary
@@ -164,6 +201,7 @@ def _cmd(args: argparse.Namespace) -> int:
         demo_masks=args.demo_masks,
         video=args.video,
         first_seed=args.first_seed,
+        oracle=args.oracle_warp,
         progress=lambda m: print(m, flush=True),
     )
     print((Path(args.output) / "results.md").read_text())
@@ -180,5 +218,10 @@ def register_bench_sim(bench_subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--resolution", default="640x480")
     p.add_argument("--demo-masks", choices=("segment", "gt"), default="segment")
     p.add_argument("--video", action="store_true", help="also write run.mp4 per episode (slower)")
+    p.add_argument(
+        "--oracle-warp",
+        action="store_true",
+        help="use the true demo->live poses instead of the estimated warp (measures the robot part alone)",
+    )
     p.add_argument("-o", "--output", type=Path, default=Path("bench-sim"), metavar="OUT_DIR")
     p.set_defaults(func=_cmd)

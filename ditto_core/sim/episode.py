@@ -17,7 +17,12 @@ from ditto_core.recording import Recording
 from ditto_core.sim.live import LiveScene
 from ditto_core.sim.run import RunConfig, run_on_robot
 
-__all__ = ["run_episode"]
+__all__ = ["run_episode", "DEFAULT_WARP_METHODS"]
+
+# Demo -> live matching for simulated runs, tried in order until one warps: XFeat after re-detection (the
+# paper's CNOS step; on the small rendered objects plain XFeat often finds fewer than the 12 inliers the
+# warp needs), then plain XFeat (when the detector's box misses the object).
+DEFAULT_WARP_METHODS = ("xfeat+detect", "xfeat")
 
 Progress = Callable[[float, str], None]
 
@@ -29,6 +34,7 @@ def run_episode(
     out_dir: str | Path,
     *,
     config: RunConfig | None = None,
+    warp_methods: tuple[str, ...] = DEFAULT_WARP_METHODS,
     progress: Progress | None = None,
 ) -> tuple[RunDocument, object | None]:
     """Warp ``traj`` onto ``live`` (the API's code path) and execute it; returns (RUN, WARPED or None).
@@ -36,22 +42,30 @@ def run_episode(
     A :class:`~ditto_core.errors.DittoError` of the warp becomes a RUN document whose warp phase failed.
     Writes ``out_dir/result.json``, ``out_dir/warped.json`` and ``out_dir/run.mp4``.
     """
-    from ditto_core.warp import warp_trajectory
+    from ditto_core.warp import WarpConfig, warp_trajectory
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report = progress or (lambda f, s: None)
     t0 = time.perf_counter()
     report(0.0, "warping the demonstration onto the live view")
-    try:
-        warped = warp_trajectory(traj, demo, live.recording, progress=lambda f, s: report(0.2 * f, s))
-    except DittoError as exc:
+    warped = None
+    errors: list[str] = []
+    for spec in warp_methods:
+        name, _, det = spec.partition("+")
+        wcfg = WarpConfig(method=name, detect=det == "detect")
+        try:
+            warped = warp_trajectory(traj, demo, live.recording, wcfg, progress=lambda f, s: report(0.2 * f, s))
+            break
+        except DittoError as exc:
+            errors.append(f"{spec}: {exc}")
+    if warped is None:
         na = PhaseOutcome(ok=False, reason="not attempted")
         doc = RunDocument(
             task=live.task,
             seed=live.seed,
             success=False,
-            phases=RunPhases(warp=PhaseOutcome(ok=False, reason=str(exc)), grasp=na, motion=na, task=na),
+            phases=RunPhases(warp=PhaseOutcome(ok=False, reason="; ".join(errors)), grasp=na, motion=na, task=na),
             timings={"warp": time.perf_counter() - t0},
         )
         (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
@@ -59,6 +73,6 @@ def run_episode(
     t_warp = time.perf_counter() - t0
     (out / "warped.json").write_text(json.dumps(warped.model_dump(mode="json")))
     doc = run_on_robot(warped, live, out_dir=out, progress=lambda f, s: report(0.2 + 0.8 * f, s), config=config)
-    doc = doc.model_copy(update={"timings": {"warp": t_warp, **doc.timings}})
+    doc = doc.model_copy(update={"timings": {"warp": t_warp, **doc.timings}, "warnings": [*errors, *doc.warnings]})
     (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
     return doc, warped
