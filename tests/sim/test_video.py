@@ -10,7 +10,8 @@ from ditto_core.sim.video import is_mp4, write_mp4
 
 def test_mp4_round_trip(tmp_path) -> None:
     rng = np.random.default_rng(0)
-    frames = [np.full((96, 128, 3), i * 20, np.uint8) + rng.integers(0, 5, (96, 128, 3), dtype=np.uint8) for i in range(12)]
+    noise = rng.integers(0, 5, (96, 128, 3), dtype=np.uint8)
+    frames = [np.full((96, 128, 3), i * 20, np.uint8) + noise for i in range(12)]
     p = write_mp4(frames, tmp_path / "run.mp4", fps=10)
     assert is_mp4(p)
     assert p.read_bytes()[4:8] == b"ftyp"
