@@ -145,6 +145,8 @@ class _Viewer:
         self._T_cam_base = np.eye(4)
         self._warp_doc: dict[str, Any] = {}
         self._aimed = False
+        self._signature: tuple[Any, ...] | None = None
+        self._reloading = threading.Lock()
         self._sim_bases: dict[tuple[str, int, tuple[int, int]], np.ndarray | None] = {}
         self._robot: PandaModel | None = None
         server.scene.set_up_direction("-y")
@@ -153,11 +155,23 @@ class _Viewer:
         server.on_client_connect(self._on_connect)
 
     def _on_connect(self, _client: Any) -> None:
-        """A browser opened the viewer: pick up demos, trajectories and warps stored since."""
-        try:
-            self.reload_lists()
-        except Exception:  # never let a database hiccup kill viser's connection handler
-            log.exception("viewer: reloading the lists failed")
+        """A browser opened the viewer: pick up demos, trajectories and warps stored since.
+
+        Done on a thread of its own: viser's connection handler must return before the client's
+        messages (its camera among them) are processed.
+        """
+
+        if self._reloading.locked():
+            return  # one reload at a time; it reads the newest state anyway
+
+        def reload() -> None:
+            with self._reloading:
+                try:
+                    self.reload_lists(only_if_changed=True)
+                except Exception:  # never let a database hiccup kill the viewer
+                    log.exception("viewer: reloading the lists failed")
+
+        threading.Thread(target=reload, name="viewer-reload", daemon=True).start()
 
     # ---------------------------------------------------------------- scene bookkeeping --------
     def _add(self, name: str, make: Callable[[], Any]) -> Any:
@@ -251,9 +265,21 @@ class _Viewer:
             self._quiet = False
 
     # ---------------------------------------------------------------- data lists ---------------
-    def reload_lists(self) -> None:
+    def reload_lists(self, *, only_if_changed: bool = False) -> None:
+        """Refresh the dropdowns from the database and show the selected demo again.
+
+        ``only_if_changed``: skip redrawing when no demo, trajectory or warp was added or removed since.
+        """
         with self.lock, self.db.read() as s:
             demos = s.execute(select(Demo.id, Demo.name).order_by(Demo.id)).all()
+            signature = (
+                tuple(demos),
+                tuple(s.execute(select(Trajectory.id).order_by(Trajectory.id)).scalars()),
+                tuple(s.execute(select(WarpResult.id).order_by(WarpResult.id)).scalars()),
+            )
+        if only_if_changed and signature == self._signature:
+            return
+        self._signature = signature
         options = [f"{i}: {n}" for i, n in demos]
         if demos and self.sel.demo_id not in [i for i, _ in demos]:
             self.sel.demo_id, self.sel.trajectory_id = demos[-1][0], None
@@ -501,10 +527,9 @@ class _Viewer:
         self._aimed = True
         target = np.median(points, axis=0)
         eye = np.array([0.0, -0.15, -0.25])
+        # Browsers that connect from now on start there (a connected client's camera is its own).
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up = eye, target, (0.0, -1.0, 0.0)
-        for client in self.server.get_clients().values():
-            client.camera.position, client.camera.look_at, client.camera.up_direction = eye, target, (0.0, -1.0, 0.0)
 
     def _update_status(self) -> None:
         if self.sel.demo_id is None:

@@ -9,6 +9,7 @@ message; anything else that goes wrong in the page fails the test.
 from __future__ import annotations
 
 import json
+import re
 import urllib.error
 import urllib.request
 import uuid
@@ -19,6 +20,9 @@ import numpy as np
 import pytest
 
 from .conftest import ARTIFACTS, TASK, ConsoleLog, LiveServer
+
+# The simulated live scene: sample_scene(TASK, LIVE_SEED), far from the seeds of the benchmark's demos.
+LIVE_SEED = 500_001
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -106,6 +110,8 @@ def test_upload_demo_shows_it_in_the_list(page: Page, live_server: LiveServer, d
     assert str(demo["num_frames"]) in row.inner_text()
     live_server.state["demo"] = demo["id"]
     live_server.state["num_frames"] = demo["num_frames"]
+    live_server.state["t_start"] = demo["t_start"]
+    live_server.state["t_stop"] = demo["t_stop"]
     # The demo page shows one tile per frame, with mask overlays available.
     row.locator("a").click()
     page.wait_for_selector("[data-testid=frame-tile]")
@@ -137,55 +143,81 @@ def test_refused_upload_shows_the_api_message(
 def test_mark_frames_bad_by_click_and_keyboard_persists_after_reload(page: Page, live_server: LiveServer) -> None:
     require(live_server, "demo")
     open_demo(page, live_server)
-    # Click the toggle of frame 3.
-    tile(page, 3).locator("[data-testid=frame-bad-toggle]").click()
-    page.wait_for_selector("[data-testid=frame-tile][data-index='3'][data-bad='true']")
-    # Keyboard: select frame 5 with the arrows, mark it with `b`.
-    tile(page, 4).click()
+    # Click the toggle of frame 20 (inside t_start..t_stop, so extraction must skip it).
+    tile(page, 20).locator("[data-testid=frame-bad-toggle]").click()
+    page.wait_for_selector("[data-testid=frame-tile][data-index='20'][data-bad='true']")
+    # Keyboard: select frame 22 with the arrows, mark it with `b`.
+    tile(page, 21).click()
     page.keyboard.press("ArrowRight")
-    assert tile(page, 5).get_attribute("aria-selected") == "true"
+    assert tile(page, 22).get_attribute("aria-selected") == "true"
     page.keyboard.press("b")
-    page.wait_for_selector("[data-testid=frame-tile][data-index='5'][data-bad='true']")
+    page.wait_for_selector("[data-testid=frame-tile][data-index='22'][data-bad='true']")
     page.keyboard.press("ArrowLeft")
-    assert tile(page, 4).get_attribute("aria-selected") == "true"
-    assert api_get(live_server, f"demos/{live_server.state['demo']}")["bad_frames"] == [3, 5]
+    assert tile(page, 21).get_attribute("aria-selected") == "true"
+    assert api_get(live_server, f"demos/{live_server.state['demo']}")["bad_frames"] == [20, 22]
     page.reload()
     page.wait_for_selector("[data-testid=frame-tile]")
-    page.wait_for_selector("[data-testid=frame-tile][data-index='5'][data-bad='true']")
-    assert tile(page, 3).get_attribute("data-bad") == "true"
+    page.wait_for_selector("[data-testid=frame-tile][data-index='22'][data-bad='true']")
+    assert tile(page, 20).get_attribute("data-bad") == "true"
     assert page.locator("[data-testid=frame-tile][data-bad='true']").count() == 2
-    # And back: frame 5 good again (keyboard on the selected frame), frame 3 stays bad.
-    tile(page, 5).click()
+    # And back: frame 22 good again (keyboard on the selected frame), frame 20 stays bad.
+    tile(page, 22).click()
     page.keyboard.press("b")
-    page.wait_for_selector("[data-testid=frame-tile][data-index='5'][data-bad='false']")
-    assert api_get(live_server, f"demos/{live_server.state['demo']}")["bad_frames"] == [3]
+    page.wait_for_selector("[data-testid=frame-tile][data-index='22'][data-bad='false']")
+    assert api_get(live_server, f"demos/{live_server.state['demo']}")["bad_frames"] == [20]
+    # t_start / t_stop are editable and persist.
+    page.fill("[data-testid=t-start]", "13")
+    page.click("[data-testid=save-times]")
+    page.locator("[data-testid=save-times]", has_text="Saved").wait_for()
+    assert api_get(live_server, f"demos/{live_server.state['demo']}")["t_start"] == 13
+    page.fill("[data-testid=t-start]", str(live_server.state["t_start"]))
+    page.click("[data-testid=save-times]")
+    page.locator("[data-testid=save-times]", has_text="Saved").wait_for()
+    page.reload()
+    page.wait_for_selector("[data-testid=frame-tile]")
+    assert page.input_value("[data-testid=t-start]") == str(live_server.state["t_start"])
 
 
 def test_extract_shows_progress_plot_and_step_metrics(page: Page, live_server: LiveServer) -> None:
     require(live_server, "demo")
     open_demo(page, live_server)
+    # A refused option fails the job; the page shows the job's own error text.
+    page.fill("[data-testid=extract-frames]", "1")
     page.click("[data-testid=extract-button]")
-    page.locator("[data-testid=job-progress]").wait_for(state="visible")
+    page.locator("[data-testid=error-banner]").wait_for(state="visible", timeout=60_000)
+    assert page.locator("[data-testid=job-progress]").get_attribute("data-status") == "failed"
+    jobs = api_get(live_server, "jobs")
+    failed = next(j for j in jobs if j["kind"] == "extract" and j["status"] == "failed")
+    assert banner(page) == failed["error"] and "frames" in failed["error"]
+    # The rendered demo moves fast: sample every frame of the grasp (as `ditto sim` does), whole images.
+    n_sample = live_server.state["t_stop"] - live_server.state["t_start"] + 1  # type: ignore[operator]
+    page.fill("[data-testid=extract-frames]", str(n_sample))
+    page.uncheck("[data-testid=extract-masked]")
+    page.click("[data-testid=extract-button]")
+    page.wait_for_function("() => document.getElementById('error-banner').hidden")
     wait_for_job_result(page, "[data-testid=trajectory-plot]", "job-progress", timeout_s=120, what="extract")
     assert page.locator("[data-testid=job-progress]").get_attribute("data-status") == "succeeded"
     trajs = api_get(live_server, f"demos/{live_server.state['demo']}/trajectories")
     doc = trajs[-1]["document"]
     live_server.state["trajectory"] = trajs[-1]["id"]
     n = len(doc["frames"])
+    assert 20 not in doc["frames"], "the bad frame was sampled"
+    assert doc["bad_frames"] == [20]
     plot = page.locator("[data-testid=trajectory-plot]")
     # Three translation and four rotation series, one point per sampled frame.
     assert plot.locator("polyline").count() == 7
     pts = plot.locator("polyline.series-x").get_attribute("points") or ""
     assert len(pts.split()) == n
     assert page.locator("[data-testid=traj-step]").count() == n - 1
-    assert 3 not in doc["frames"], "the bad frame was sampled"
-    # Sampled frames are highlighted in the strip.
-    for f in doc["frames"][:3]:
-        assert "sampled" in (tile(page, f).get_attribute("class") or "")
-    weak = [i for i, s in enumerate(doc["steps"]) if s["weak"]]
+    # Sampled frames are highlighted in the strip, the others are not.
+    classes = page.eval_on_selector_all(
+        "[data-testid=frame-tile]", "els => els.map(e => [Number(e.dataset.index), e.classList.contains('sampled')])"
+    )
+    assert sorted(i for i, sampled in classes if sampled) == sorted(doc["frames"])
+    weak = [i for i, st in enumerate(doc["steps"]) if st["weak"]]
     assert page.locator("[data-testid=traj-step].weak").count() == len(weak)
     if weak:
-        assert "weak step" in page.locator("[data-testid=traj-warnings]").inner_text()
+        assert "weak step" in (page.locator("[data-testid=traj-warnings]").text_content() or "")
     # After a reload the page shows the stored trajectory again.
     page.reload()
     page.wait_for_selector("[data-testid=trajectory-plot]")
@@ -205,6 +237,7 @@ def test_viewer_draws_and_marks_frames_bad_in_the_database(page: Page, live_serv
     page.click("[data-testid=viewer-open]")
     frame_el = page.locator("[data-testid=viewer-frame]")
     frame_el.wait_for()
+    frame_el.scroll_into_view_if_needed()
     assert frame_el.get_attribute("src") == live_server.viewer_url
     viewer = page.frame_locator("[data-testid=viewer-frame]")
     canvas = viewer.locator("canvas").first
@@ -220,8 +253,15 @@ def test_viewer_draws_and_marks_frames_bad_in_the_database(page: Page, live_serv
         page.wait_for_timeout(500)
     (ARTIFACTS / "viewer-canvas.png").write_bytes(canvas.screenshot())
     assert spread > 10, "the viewer canvas stayed blank"
+    # The demo's latest trajectory is shown (the viewer reloads its lists when a browser connects).
+    if "trajectory" in live_server.state:
+        viewer.get_by_text("sampled frames").first.wait_for(timeout=30_000)
     # Marking the viewer's current frame bad is written to the database and shown by the page.
-    frame_no = 0
+    status = viewer.get_by_text(re.compile(r"Frame \d+ / \d+")).first
+    status.wait_for()
+    m = re.search(r"Frame (\d+) / \d+", status.inner_text())
+    assert m, status.inner_text()
+    frame_no = int(m.group(1))
     before = api_get(live_server, f"demos/{live_server.state['demo']}")["bad_frames"]
     assert frame_no not in before
     viewer.get_by_text("Mark frame bad / good").click()
@@ -234,19 +274,33 @@ def test_viewer_draws_and_marks_frames_bad_in_the_database(page: Page, live_serv
     page.wait_for_selector(f"[data-testid=frame-tile][data-index='{frame_no}'][data-bad='true']")
     tile(page, frame_no).locator("[data-testid=frame-bad-toggle]").click()  # restore
     page.wait_for_selector(f"[data-testid=frame-tile][data-index='{frame_no}'][data-bad='false']")
+    assert api_get(live_server, f"demos/{live_server.state['demo']}")["bad_frames"] == before
 
 
-def test_warp_onto_a_simulated_live_scene(page: Page, live_server: LiveServer) -> None:
+def test_warp_onto_a_simulated_live_scene(page: Page, live_server: LiveServer, tmp_path: Path) -> None:
     require(live_server, "demo", "trajectory")
     open_demo(page, live_server)
     page.wait_for_selector("[data-testid=trajectory-plot]")
+    # Uploading a live observation (here: the demo's first frame as an .npz) shows it as the live scene.
+    obs = _observation_npz(live_server, tmp_path / "observation.npz")
+    page.set_input_files("[data-testid=live-upload]", str(obs))
+    page.locator("[data-testid=live-info]", has_text="upload").wait_for(timeout=60_000)
+    uploaded = api_get(live_server, "live")[-1]
+    assert (
+        uploaded["source"] == "upload"
+        and f"Live scene {uploaded['id']}" in page.locator("[data-testid=live-info]").inner_text()
+    )
+    # A simulated scene of the task (a seed far from the demo's scene).
     page.select_option("[data-testid=live-task]", TASK)
-    page.fill("[data-testid=live-seed]", "1")
+    page.fill("[data-testid=live-seed]", str(LIVE_SEED))
     page.click("[data-testid=live-simulate]")
-    wait_for_job_result(page, "[data-testid=live-info] strong", "live-progress", timeout_s=90, what="live scene")
+    page.locator("[data-testid=live-info]", has_text="simulated").wait_for(timeout=90_000)
     lives = api_get(live_server, "live")
     assert lives and lives[-1]["task"] == TASK and lives[-1]["source"] == "simulated"
     assert f"Live scene {lives[-1]['id']}" in page.locator("[data-testid=live-info]").inner_text()
+    # 320x240 images give few matches: accept 6 inliers (the default is 12).
+    page.select_option("[data-testid=warp-method]", "xfeat")
+    page.fill("[data-testid=warp-min-inliers]", "6")
     page.click("[data-testid=warp-button]")
     wait_for_job_result(page, "[data-testid=warp-result] strong", "warp-progress", timeout_s=120, what="warp")
     text = page.locator("[data-testid=warp-result]").inner_text()
@@ -260,8 +314,11 @@ def test_warp_onto_a_simulated_live_scene(page: Page, live_server: LiveServer) -
 
 def test_run_on_robot_shows_phases_metrics_and_video(page: Page, live_server: LiveServer) -> None:
     require(live_server, "demo", "trajectory", "warp")
+    # A new browser context: the page is told (as the warp test's page remembered it) which warp to use.
+    demo, warp = live_server.state["demo"], live_server.state["warp"]
+    page.add_init_script(f"localStorage.setItem('ditto.demo.{demo}.warp', '{warp}')")
     open_demo(page, live_server)
-    page.locator("[data-testid=warp-result] strong").wait_for()
+    page.locator("[data-testid=warp-result] strong", has_text=f"Warp {warp}").wait_for()
     page.click("[data-testid=run-button]")
     wait_for_job_result(page, "[data-testid=run-result]", "run-progress", timeout_s=150, what="run")
     result = page.locator("[data-testid=run-result]")
@@ -284,6 +341,25 @@ def test_run_on_robot_shows_phases_metrics_and_video(page: Page, live_server: Li
             )
     else:
         pytest.fail(f"run {run['id']} stored no video")
+    # After a reload the run is shown again (found through the API, not only this browser's memory).
+    page.evaluate("localStorage.clear()")
+    page.reload()
+    page.locator("[data-testid=run-result]", has_text=f"Run {run['id']}").wait_for()
+
+
+def _observation_npz(server: LiveServer, path: Path) -> Path:
+    """An RGB-D observation (.npz: rgb, depth in mm, K) made from the demo's frame 0 through the API."""
+    import cv2
+
+    demo = api_get(server, f"demos/{server.state['demo']}")
+    with urllib.request.urlopen(server.api(f"demos/{demo['id']}/frames/0/rgb"), timeout=10) as r:
+        rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(r.read(), np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    with urllib.request.urlopen(server.api(f"demos/{demo['id']}/frames/0/depth"), timeout=10) as r:
+        depth = cv2.imdecode(np.frombuffer(r.read(), np.uint8), cv2.IMREAD_UNCHANGED)
+    k = demo["intrinsics"]
+    K = np.array([[k["fx"], 0, k["cx"]], [0, k["fy"], k["cy"]], [0, 0, 1.0]])
+    np.savez_compressed(path, rgb=rgb[None], depth=depth[None].astype(np.uint16), K=K)
+    return path
 
 
 def _mask_png(server: LiveServer, demo: int, frame: int, kind: str) -> np.ndarray:

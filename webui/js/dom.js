@@ -20,6 +20,16 @@ export function h(tag, attrs = {}, ...children) {
   return el;
 }
 
+/** Replace an element's children, skipping null/undefined/false (unlike Element.replaceChildren). */
+export function fill(el, ...children) {
+  el.replaceChildren();
+  for (const c of children.flat()) {
+    if (c === undefined || c === null || c === false) continue;
+    el.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  }
+  return el;
+}
+
 const banner = () => document.getElementById("error-banner");
 
 /** Show the API's error text (or any message) in the page's error banner. */
@@ -47,6 +57,25 @@ export function progressBar(testid) {
 
 export function fmt(x, digits = 3) {
   return x === null || x === undefined || Number.isNaN(Number(x)) ? "–" : Number(x).toFixed(digits);
+}
+
+/** A metric value: integers as they are, other numbers with 3 significant decimals. */
+export function fmtMetric(v) {
+  if (typeof v !== "number") return String(v);
+  if (Number.isInteger(v)) return String(v);
+  return Math.abs(v) >= 100 ? v.toFixed(0) : Math.abs(v) >= 1 ? v.toFixed(2) : v.toPrecision(3);
+}
+
+/** A warnings list; beyond `keep` items the rest folds into a <details>. */
+export function warningList(items, { keep = 4, testid } = {}) {
+  const head = items.slice(0, keep).map((w) => h("li", {}, w));
+  const rest = items.slice(keep);
+  return h(
+    "div",
+    { class: "warnings", "data-testid": testid },
+    h("ul", {}, ...head),
+    rest.length ? h("details", {}, h("summary", {}, `${rest.length} more`), h("ul", {}, ...rest.map((w) => h("li", {}, w)))) : null,
+  );
 }
 
 /** Run an async action with the button disabled; errors go to the banner. */

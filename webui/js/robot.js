@@ -3,7 +3,7 @@
 // show the per-phase outcome, the metrics and the video.
 
 import { get, mediaUrl, post, upload } from "./api.js";
-import { busy, clearError, fmt, h, progressBar, showError } from "./dom.js";
+import { busy, clearError, fill, fmt, fmtMetric, h, progressBar, showError, warningList } from "./dom.js";
 import { dropZone } from "./demos.js";
 import { followJob, showJob } from "./jobs.js";
 import { resultId } from "./trajectory.js";
@@ -55,6 +55,15 @@ export function robotPanel(ctx) {
     { "data-testid": "warp-method", title: "demo → live correspondences (+detect: re-detect the object first)" },
     ...["xfeat", "xfeat+detect", "sift", "sift+detect", "xfeat-lighterglue"].map((m) => h("option", { value: m }, m)),
   );
+  const minInliers = h("input", {
+    type: "number",
+    min: "3",
+    step: "1",
+    placeholder: "12",
+    class: "seed",
+    "data-testid": "warp-min-inliers",
+    title: "fewest RANSAC inliers accepted for the demo → live match",
+  });
   const warpBtn = h("button", { type: "button", class: "primary", "data-testid": "warp-button" }, "Warp");
   const warpBar = progressBar("warp-progress");
   const warpOut = h("div", { class: "warp-out", "data-testid": "warp-result" });
@@ -65,9 +74,9 @@ export function robotPanel(ctx) {
   async function showLive(scene) {
     live = scene;
     ctx.store(key("live"), scene ? scene.id : null);
-    if (!scene) return liveInfo.replaceChildren();
+    if (!scene) return fill(liveInfo);
     const img = h("img", { class: "live-thumb", alt: `live scene ${scene.id}` });
-    liveInfo.replaceChildren(
+    fill(liveInfo,
       img,
       h(
         "div",
@@ -88,11 +97,11 @@ export function robotPanel(ctx) {
   function renderWarp(w) {
     warp = w;
     ctx.store(key("warp"), w ? w.id : null);
-    if (!w) return warpOut.replaceChildren();
+    if (!w) return fill(warpOut);
     const d = w.document || {};
     const om = d.object_match || {};
     const alpha = d.alpha || [];
-    warpOut.replaceChildren(
+    fill(warpOut,
       h(
         "p",
         {},
@@ -101,7 +110,7 @@ export function robotPanel(ctx) {
         om.inliers !== undefined ? ` · object match ${fmt(om.inliers, 0)}/${fmt(om.correspondences, 0)} inliers, RMSE ${fmt((om.rmse || 0) * 1000, 1)} mm` : "",
         alpha.length ? ` · α ${fmt(alpha[0], 2)}→${fmt(alpha[alpha.length - 1], 2)}` : "",
       ),
-      d.warnings && d.warnings.length ? h("ul", { class: "warnings" }, ...d.warnings.map((x) => h("li", {}, x))) : null,
+      d.warnings && d.warnings.length ? warningList(d.warnings) : null,
     );
     updateButtons();
   }
@@ -109,7 +118,7 @@ export function robotPanel(ctx) {
   async function renderRun(r) {
     run = r;
     ctx.store(key("run"), r ? r.id : null);
-    if (!r) return runOut.replaceChildren();
+    if (!r) return fill(runOut);
     const doc = r.document || {};
     const phases = r.phases && Object.keys(r.phases).length ? r.phases : doc.phases || {};
     const metrics = r.metrics && Object.keys(r.metrics).length ? r.metrics : doc.metrics || {};
@@ -128,9 +137,9 @@ export function robotPanel(ctx) {
       );
     });
     const metricRows = Object.entries(metrics).map(([k, v]) =>
-      h("tr", {}, h("td", {}, k), h("td", { class: "num" }, typeof v === "number" ? fmt(v, Math.abs(v) >= 100 ? 0 : 3) : String(v))),
+      h("tr", {}, h("td", {}, k), h("td", { class: "num" }, fmtMetric(v))),
     );
-    runOut.replaceChildren(
+    fill(runOut,
       h(
         "div",
         { class: `run-result ${success ? "success" : "failure"}`, "data-testid": "run-result", "data-success": success ? "true" : "false" },
@@ -178,7 +187,11 @@ export function robotPanel(ctx) {
 
   simBtn.addEventListener("click", () =>
     busy(simBtn, async () => {
-      const res = await post("live", { task: taskSel.value, seed: Number(seed.value) || 0 });
+      // The simulated camera gets the demonstration's resolution.
+      const intr = ctx.demo.intrinsics || {};
+      const body = { task: taskSel.value, seed: Number(seed.value) || 0 };
+      if (intr.width && intr.height) Object.assign(body, { width: intr.width, height: intr.height });
+      const res = await post("live", body);
       // Either the scene itself (201) or a job (202) that makes it.
       if (res && res.status && res.kind) {
         const done = await followJob(res, (j) => showJob(liveBar, j));
@@ -192,7 +205,11 @@ export function robotPanel(ctx) {
   warpBtn.addEventListener("click", () =>
     busy(warpBtn, async () => {
       const traj = ctx.getTrajectory();
-      const job = await post(`trajectories/${traj.id}/warp`, { live_id: live.id, method: warpMethod.value });
+      const job = await post(`trajectories/${traj.id}/warp`, {
+        live_id: live.id,
+        method: warpMethod.value,
+        options: minInliers.value === "" ? {} : { min_inliers: Number(minInliers.value) },
+      });
       const done = await followJob(job, (j) => showJob(warpBar, j));
       renderWarp(await get(resolve(done, "warps")));
       renderRun(null);
@@ -209,13 +226,35 @@ export function robotPanel(ctx) {
 
   async function restore() {
     updateButtons();
+    // What this browser last used for the demo, checked against the server's lists; without it the
+    // newest run of one of the demo's trajectories (and its warp and live scene).
     const ids = { live: ctx.store(key("live")), warp: ctx.store(key("warp")), run: ctx.store(key("run")) };
     try {
-      if (ids.live) await showLive(await get(`live/${ids.live}`));
-      if (ids.warp) renderWarp(await get(`warps/${ids.warp}`));
-      if (ids.run) await renderRun(await get(`runs/${ids.run}`));
+      const [runs, lives, trajs] = await Promise.all([get("runs"), get("live"), get(`demos/${ctx.demoId}/trajectories`)]);
+      const trajIds = new Set(trajs.map((t) => t.id));
+      let r = runs.find((x) => x.id === ids.run) || null;
+      let w = null;
+      if (r) w = await get(`warps/${r.warp_id}`);
+      else if (ids.warp) w = await get(`warps/${ids.warp}`).catch(() => null);
+      if (!w) {
+        for (const cand of [...runs].reverse().slice(0, 5)) {
+          const cw = await get(`warps/${cand.warp_id}`);
+          if (trajIds.has(cw.trajectory_id)) {
+            [w, r] = [cw, cand];
+            break;
+          }
+        }
+      }
+      if (w && !trajIds.has(w.trajectory_id)) [w, r] = [null, null];
+      if (r && w && r.warp_id !== w.id) r = null;
+      if (!r && w) r = [...runs].reverse().find((x) => x.warp_id === w.id) || null;
+      const liveId = w ? w.live_id : ids.live;
+      const l = lives.find((x) => x.id === liveId);
+      if (l) await showLive(l);
+      if (w) renderWarp(w);
+      if (r) await renderRun(r);
     } catch {
-      /* a stored id that no longer exists: start fresh */
+      /* nothing to restore */
     }
     updateButtons();
   }
@@ -229,7 +268,7 @@ export function robotPanel(ctx) {
     liveBar,
     liveInfo,
     h("h2", {}, "Warp and run"),
-    h("div", { class: "toolbar" }, warpMethod, warpBtn, runBtn),
+    h("div", { class: "toolbar" }, warpMethod, h("label", { title: minInliers.title }, "min inliers ", minInliers), warpBtn, runBtn),
     warpBar,
     warpOut,
     runBar,

@@ -2,7 +2,7 @@
 // inliers and RMSE, the translation/rotation plot and warnings on weak steps.
 
 import { get, post } from "./api.js";
-import { busy, fmt, h, progressBar } from "./dom.js";
+import { busy, fill, fmt, h, progressBar, warningList } from "./dom.js";
 import { followJob, showJob } from "./jobs.js";
 import { trajectoryPlot } from "./plot.js";
 
@@ -23,6 +23,16 @@ export function resultId(job) {
 export function extractPanel(ctx) {
   let current = null;
   const method = h("select", { "data-testid": "extract-method" }, ...METHODS.map(([v, t]) => h("option", { value: v }, t)));
+  const nFrames = h("input", {
+    type: "number",
+    min: "2",
+    step: "1",
+    placeholder: "11",
+    class: "seed",
+    "data-testid": "extract-frames",
+    title: "how many frames to sample between t_start and t_stop (the paper uses 11)",
+  });
+  const masked = h("input", { type: "checkbox", checked: true, "data-testid": "extract-masked" });
   const button = h("button", { type: "button", class: "primary", "data-testid": "extract-button" }, "Extract trajectory");
   const bar = progressBar("job-progress");
   const out = h("div", { class: "traj-out" });
@@ -31,11 +41,12 @@ export function extractPanel(ctx) {
     const doc = traj.document;
     const steps = doc.steps || [];
     const weak = steps.map((s, t) => (s.weak ? t : -1)).filter((t) => t >= 0);
-    const warnings = [...(doc.warnings || [])];
+    const warnings = [];
     for (const t of weak) {
       const s = steps[t];
       warnings.push(`weak step ${t} (frames ${doc.frames[t]}→${doc.frames[t + 1]}): ${s.inliers} inliers of ${s.correspondences}, RMSE ${fmt(s.rmse * 1000, 1)} mm`);
     }
+    warnings.push(...(doc.warnings || []));
     const meanIn = steps.length ? steps.reduce((a, s) => a + s.inliers, 0) / steps.length : 0;
     const meanRmse = steps.length ? steps.reduce((a, s) => a + s.rmse, 0) / steps.length : 0;
     const total = Object.values(doc.timings || {}).reduce((a, b) => a + Number(b || 0), 0);
@@ -52,7 +63,7 @@ export function extractPanel(ctx) {
         h("td", {}, s.weak ? "weak" : ""),
       ),
     );
-    out.replaceChildren(
+    fill(out,
       h(
         "p",
         { class: "traj-summary" },
@@ -62,7 +73,7 @@ export function extractPanel(ctx) {
         doc.hand_in_object ? ` · hand at (${doc.hand_in_object.map((v) => fmt(v * 100, 1)).join(", ")}) cm in the object frame` : "",
       ),
       warnings.length
-        ? h("ul", { class: "warnings", "data-testid": "traj-warnings" }, ...warnings.map((w) => h("li", {}, w)))
+        ? warningList(warnings, { testid: "traj-warnings" })
         : h("p", { class: "ok" }, "No weak steps."),
       trajectoryPlot(doc),
       h(
@@ -82,13 +93,16 @@ export function extractPanel(ctx) {
   function setTrajectory(traj) {
     current = traj;
     if (traj) render(traj);
-    else out.replaceChildren();
+    else fill(out);
     ctx.onTrajectory(traj);
   }
 
   button.addEventListener("click", () =>
     busy(button, async () => {
-      const job = await post(`demos/${ctx.demoId}/extract`, { method: method.value });
+      const options = {};
+      if (nFrames.value !== "") options.frames = Number(nFrames.value);
+      if (!masked.checked) options.mask_images = false;
+      const job = await post(`demos/${ctx.demoId}/extract`, { method: method.value, options });
       const done = await followJob(job, (j) => showJob(bar, j));
       const id = resultId(done);
       setTrajectory(await get(done.result_url && done.result_url.startsWith("/") ? done.result_url : `trajectories/${id}`));
@@ -110,7 +124,14 @@ export function extractPanel(ctx) {
     "section",
     { class: "card extract-card" },
     h("h2", {}, "Trajectory"),
-    h("div", { class: "toolbar" }, method, button),
+    h(
+      "div",
+      { class: "toolbar" },
+      method,
+      h("label", { title: nFrames.title }, "frames ", nFrames),
+      h("label", { class: "toggle", title: "track on images masked to the object (off: whole images)" }, masked, "masked"),
+      button,
+    ),
     h("p", { class: "muted small" }, "Bad frames are skipped when sampling frames."),
     bar,
     out,

@@ -29,7 +29,10 @@ export function viewerPanel() {
     }
     link.href = info.url;
     link.hidden = false;
-    frameHolder.replaceChildren(h("iframe", { src: info.url, "data-testid": "viewer-frame", title: "3D viewer", allow: "fullscreen" }));
+    const iframe = h("iframe", { src: info.url, "data-testid": "viewer-frame", title: "3D viewer", allow: "fullscreen" });
+    frameHolder.replaceChildren(iframe);
+    // Bring it into view: browsers do not render an off-screen cross-origin frame.
+    iframe.scrollIntoView({ block: "nearest" });
     button.textContent = "Hide 3D viewer";
     shown = true;
   });
