@@ -39,7 +39,7 @@ from ditto_core.recording import MaskKind, Recording
 from ditto_core.rigid import fit_rigid_ransac, rotation_angle
 from ditto_core.trajectory import ExtractConfig, extract_trajectory, fill_outside, lift_correspondences, sample_frames
 
-__all__ = ["EvalConfig", "evaluate", "evaluate_rows", "DEFAULT_METHODS"]
+__all__ = ["EvalConfig", "evaluate", "evaluate_rows", "merge_results", "DEFAULT_METHODS"]
 
 Progress = Callable[[float, str], None]
 DEFAULT_METHODS: tuple[str, ...] = ("dis", "dis+detect", "xfeat", "xfeat+detect")
@@ -405,6 +405,41 @@ def evaluate(
     (out / "results.json").write_text(
         json.dumps({"meta": meta, "summary": summary, "rows": rows}, indent=1, default=float)
     )
+    write_markdown(out / "results.md", summary, meta)
+    write_plots(out, rows, cfg)
+    return out
+
+
+def merge_results(result_dirs: Sequence[str | Path], out_dir: str | Path) -> Path:
+    """Merge the ``results.json`` of several runs (e.g. one per task, run in parallel) into one report.
+
+    The runs must share a configuration; the rows are concatenated and summarized again.
+    """
+    from ditto_core.bench.report import summarize, write_markdown, write_plots
+
+    rows: list[dict[str, Any]] = []
+    metas = []
+    for d in result_dirs:
+        doc = json.loads((Path(d) / "results.json").read_text())
+        rows += doc["rows"]
+        metas.append(doc["meta"])
+    if not metas:
+        raise InvalidConfig("no result directories to merge")
+    configs = {json.dumps(m["config"], sort_keys=True) for m in metas}
+    if len(configs) != 1:
+        raise InvalidConfig("the runs to merge were made with different configurations")
+    cfg = metas[0]["config"]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = summarize(rows, cfg)
+    meta = {
+        "data_dir": ", ".join(sorted({m["data_dir"] for m in metas})),
+        "config": cfg,
+        "seconds": round(sum(m["seconds"] for m in metas), 2),
+        "merged_from": [str(d) for d in result_dirs],
+    }
+    doc = {"meta": meta, "summary": summary, "rows": rows}
+    (out / "results.json").write_text(json.dumps(doc, indent=1, default=float))
     write_markdown(out / "results.md", summary, meta)
     write_plots(out, rows, cfg)
     return out

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ditto_core.bench.eval import EvalConfig, _between, _load, _pose_err, evaluate
+from ditto_core.bench.eval import EvalConfig, _between, _load, _pose_err, evaluate, merge_results
 from ditto_core.cli import main
 from ditto_core.correspondence import get_method
 from ditto_core.errors import InvalidConfig
@@ -18,11 +18,16 @@ from ditto_core.trajectory import ExtractConfig, extract_trajectory
 pytestmark = pytest.mark.slow
 
 
-def test_evaluate_tiny_benchmark(tiny_bench: Path, tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def tiny_results(tiny_bench: Path, tmp_path_factory) -> Path:
     cfg = EvalConfig(
         within_methods=("dis",), between_methods=("dis", "sift"), within_modes=("full", "pipeline"), pairs_per_demo=4
     )
-    out = evaluate(tiny_bench, tmp_path / "res", cfg, show_bar=False)
+    return evaluate(tiny_bench, tmp_path_factory.mktemp("res"), cfg, show_bar=False)
+
+
+def test_evaluate_tiny_benchmark(tiny_results: Path) -> None:
+    out = tiny_results
     for name in ("results.json", "results.md", "table_I_a_rate.png", "table_II_rot.png", "gt_warp_trans_end.png"):
         assert (out / name).is_file(), name
     res = json.loads((out / "results.json").read_text())
@@ -90,3 +95,16 @@ def test_eval_errors(tmp_path: Path, capsys) -> None:
         EvalConfig(within_methods=("nope",))
     assert main(["bench", "eval", str(tmp_path / "missing"), "-o", str(tmp_path / "r")]) == 2
     assert "is not a directory" in capsys.readouterr().err
+
+
+def test_merge_results(tiny_results: Path, tmp_path: Path) -> None:
+    out = merge_results([tiny_results, tiny_results], tmp_path / "merged")
+    s = json.loads((out / "results.json").read_text())["summary"]
+    assert s["table_I_a"]["full"]["dis"]["pairs"] == 16  # twice the single run's 8
+    other = tmp_path / "other"
+    other.mkdir()
+    doc = json.loads((tiny_results / "results.json").read_text())
+    doc["meta"]["config"]["frames"] = 7
+    (other / "results.json").write_text(json.dumps(doc))
+    with pytest.raises(InvalidConfig, match="different configurations"):
+        merge_results([tiny_results, other], tmp_path / "bad")
