@@ -583,6 +583,7 @@ class _Viewer:
                     else None
                 )
             self.sel.warp_id = warp_id
+            self._sync_warp_dropdown(warp)
             for prefix in ("/demo", "/traj", "/live", "/warp", "/grasps", "/robot"):
                 self._clear(prefix)
             scene = self.server.scene
@@ -633,6 +634,24 @@ class _Viewer:
                 f"object-anchored (blue), secondary-anchored (amber)"
             )
             self._show_warp_step(0)
+
+    def _sync_warp_dropdown(self, warp: WarpResult) -> None:
+        """Show ``warp`` as selected in the dropdowns (also when chosen from code, not the GUI)."""
+        with self.db.read() as s:
+            traj = s.get(Trajectory, warp.trajectory_id)
+            demo_id = traj.demo_id if traj is not None else None
+        if demo_id is not None and demo_id != self.sel.demo_id:
+            self.sel.demo_id = demo_id
+            self._set_options(
+                self.g_demo,
+                list(self.g_demo.options),
+                next((o for o in self.g_demo.options if _id(o) == demo_id), self.g_demo.value),
+            )
+        self.sel.trajectory_id = warp.trajectory_id
+        topts = self._traj_options(demo_id) if demo_id is not None else []
+        self._set_options(self.g_traj, topts, next((o for o in topts if _id(o) == warp.trajectory_id), NONE))
+        wopts = [NONE, *self._warp_options(warp.trajectory_id)]
+        self._set_options(self.g_warp, wopts, next((o for o in wopts if _id(o) == warp.id), NONE))
 
     def _show_warp_step(self, step: int) -> None:
         Tb = poses(self._warp_doc.get("T_cam_object"))

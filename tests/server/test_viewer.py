@@ -194,6 +194,8 @@ def test_viewer_marks_frame_bad_in_database_and_shows_warp(stored: tuple[Setting
         assert bad == [1]
         assert handle.toggle_bad() is False
         handle.show_warp(ids["warp"])
+        assert handle.selection.warp_id == ids["warp"]
+        assert handle._viewer.g_warp.value.startswith(f"{ids['warp']}:")  # type: ignore[union-attr]
         for name in ("/live/cloud", "/warp/blended", "/warp/object_anchored", "/warp/secondary_anchored", "/warp/hand"):
             assert name in handle.nodes, f"missing scene node {name}: {sorted(handle.nodes)}"
         assert "/demo/cloud" not in handle.nodes and "/traj/frames" not in handle.nodes

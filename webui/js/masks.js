@@ -10,7 +10,10 @@ export const MASK_COLORS = {
   hand: [219, 39, 119], // magenta
 };
 
-const cache = new Map(); // url -> Promise<HTMLCanvasElement> (colourised, full resolution)
+// url -> Promise<HTMLCanvasElement> (colourised, full resolution), least recently used first; bounded
+// because a 300-frame demo has up to 900 masks of 1.2 MB each as RGBA.
+const cache = new Map();
+const CACHE_MAX = 96;
 
 /** Which mask kinds a frame record says exist (tolerates list of kinds, list of objects, or a map). */
 export function frameMaskKinds(frame) {
@@ -23,7 +26,12 @@ export function frameMaskKinds(frame) {
 
 /** A colourised RGBA canvas of one mask (alpha 0 outside). */
 export function maskCanvas(path, kind) {
-  if (cache.has(path)) return cache.get(path);
+  if (cache.has(path)) {
+    const hit = cache.get(path);
+    cache.delete(path); // refresh its place in the LRU order
+    cache.set(path, hit);
+    return hit;
+  }
   const p = loadImage(path).then((img) => {
     const c = document.createElement("canvas");
     c.width = img.naturalWidth;
@@ -58,6 +66,7 @@ export function maskCanvas(path, kind) {
     return c;
   });
   cache.set(path, p);
+  while (cache.size > CACHE_MAX) cache.delete(cache.keys().next().value);
   p.catch(() => cache.delete(path));
   return p;
 }
