@@ -47,8 +47,11 @@ class WarpConfig:
     # RANSAC inlier threshold (metres) and most hypotheses; a global matcher has more outliers than flow.
     ransac_threshold: float = 0.005
     ransac_iterations: int = 2000
-    # Fewer inliers than this fails the transfer (WarpFailed): there is no "weak" warp.
+    # Fewer inliers than this fails the transfer (WarpFailed) rather than returning a guess: with a 40 deg turn
+    # XFeat keeps ~7 inliers on the synthetic box, and such fits were 0.014 rad off in one scene, 0.1 rad in another.
     min_inliers: int = 12
+    # Fewer inliers than this adds a warning to the WARPED document (the transfer may be inaccurate).
+    warn_inliers: int = 20
     # Optional point-to-point ICP (open3d) of the demo object's cloud onto the live cloud near it.
     icp_refine: bool = False
     icp_max_distance: float = 0.01
@@ -193,6 +196,8 @@ def warp_trajectory(
     )
     timings["object_match"] = dt
     T_lo = fit_o.T_b_a
+    if fit_o.num_inliers < cfg.warn_inliers:
+        warns.append(f"object: only {fit_o.num_inliers} inliers of {n_o} matches; the transfer may be inaccurate")
 
     fit_s: RigidFit | None = None
     n_s = 0
@@ -202,6 +207,10 @@ def warp_trajectory(
             matcher, demo, start, MaskKind.SECONDARY, live, live_frame, cfg, seed=cfg.seed + 1
         )
         timings["secondary_match"] = dt
+        if fit_s.num_inliers < cfg.warn_inliers:
+            warns.append(
+                f"secondary: only {fit_s.num_inliers} inliers of {n_s} matches; the transfer may be inaccurate"
+            )
 
     report(0.9, "warping")
     t0 = time.perf_counter()
