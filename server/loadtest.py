@@ -209,7 +209,7 @@ def measure_latency(
     }
 
 
-def measure_extraction(base: str, work: Path) -> dict[str, Any]:
+def measure_extraction(base: str, work: Path, *, repeats: int = 3) -> dict[str, Any]:
     from ditto_core.io import load_recording, save_npz
     from ditto_core.synthetic import SyntheticConfig, make_sequence
     from ditto_core.trajectory import extract_trajectory
@@ -248,9 +248,12 @@ def measure_extraction(base: str, work: Path) -> dict[str, Any]:
         return time.perf_counter() - t0
 
     api_cold = via_api()  # includes the worker's first imports
-    api_warm = [via_api() for _ in range(3)]
-    cli = [via_cli() for _ in range(3)]
-    core = [in_process() for _ in range(3)]
+    # Interleaved, so that the (shared, noisy) machine load hits all three alike.
+    api_warm, cli, core = [], [], []
+    for _ in range(repeats):
+        api_warm.append(via_api())
+        cli.append(via_cli())
+        core.append(in_process())
     warm, cli_med, core_med = statistics.median(api_warm), statistics.median(cli), statistics.median(core)
     return {
         "episode": "ditto_core.synthetic 640x480, 40 frames, 11 sampled",
@@ -260,6 +263,9 @@ def measure_extraction(base: str, work: Path) -> dict[str, Any]:
         "core_in_process_median_s": core_med,
         "api_vs_cli": warm / cli_med - 1.0,
         "api_vs_core": warm / core_med - 1.0,
+        "api_warm_s": api_warm,
+        "cli_s": cli,
+        "core_s": core,
     }
 
 
@@ -278,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
     size = make_generic_zip(archive, frames=args.frames)
     print(f"[loadtest] {args.frames}-frame 640x480 archive: {size / 1e6:.1f} MB", flush=True)
     srv = _Server(work / "data", _free_port())
-    results: dict[str, Any] = {"machine": {"cpus": os.cpu_count()}}
+    results: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}}
     try:
         results["upload"] = up = measure_upload(srv, archive)
         print(f"[loadtest] upload: {json.dumps(up)}", flush=True)
@@ -291,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[loadtest] extraction: {json.dumps(ex)}", flush=True)
     finally:
         srv.stop()
+    results["machine"]["loadavg_end"] = os.getloadavg()
+    print(f"[loadtest] load average (1, 5, 15 min): {results['machine']['loadavg_end']}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
     import shutil

@@ -53,9 +53,15 @@ def demo_recording(session: Session, demo_id: int, *, blobs: BlobStore) -> Recor
     def load_depth(i: int) -> np.ndarray:
         return media.decode_depth(blobs.read(depth[i]))
 
-    def load_mask(kind: MaskKind, i: int) -> np.ndarray | None:
-        sha = masks.get((MaskKind(kind), i))
+    @lru_cache(maxsize=192)
+    def _mask(kind: MaskKind, i: int) -> np.ndarray | None:
+        sha = masks.get((kind, i))
         return None if sha is None else media.decode_mask(blobs.read(sha), shape)
+
+    def load_mask(kind: MaskKind, i: int) -> np.ndarray | None:
+        # the core asks for the same masks several times per step: decode each once
+        m = _mask(MaskKind(kind), int(i))
+        return None if m is None else m.copy()
 
     redirect = {int(k): int(v) for k, v in (demo.redirect or {}).items()}
     return Recording(

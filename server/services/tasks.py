@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import logging
 import shutil
 import time
 from collections.abc import Callable
@@ -30,6 +31,7 @@ from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource,
 __all__ = ["TASKS", "require", "make_config", "SAMPLE_TASK"]
 
 Task = Callable[..., "tuple[str, int] | None"]
+log = logging.getLogger(__name__)
 SAMPLE_TASK = "coke_tray"
 
 
@@ -242,10 +244,13 @@ def extract_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], pro
     method = params.get("method")
     options = dict(params.get("options") or {})
     config = _with_method(ExtractConfig, options, method, label="extract")
+    t0 = time.perf_counter()
     with ctx.db.read() as s:
         rec = demo_recording(s, demo_id, blobs=ctx.blobs)
         bad = bad_frames(s, demo_id)
+    t1 = time.perf_counter()
     doc = extract_trajectory(rec, config, bad_frames=bad, progress=progress)
+    log.info("extract job %s: recording %.2f s, extract_trajectory %.2f s", job_id, t1 - t0, time.perf_counter() - t1)
     data = doc.model_dump(mode="json")
     data["episode"] = f"demo:{demo_id}"
     steps = data.get("steps") or []
