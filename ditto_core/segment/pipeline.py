@@ -34,6 +34,7 @@ from ditto_core.segment.propagate import (
     DenseFlow,
     PropagateConfig,
     color_veto,
+    complete_edges,
     correspondences_3d,
     grow_mask,
     render_points,
@@ -126,6 +127,7 @@ class _Track:
     inliers: list[int] = field(default_factory=list)
     hand_distance: list[float] = field(default_factory=list)
     hand_motion: list[float] = field(default_factory=list)  # px, hand flow not explained by the object's motion
+    speed: list[float] = field(default_factory=list)  # m, largest model-point motion into each frame
     displacement: list[float] = field(default_factory=list)
     vis: np.ndarray | None = None
     ref_depth: np.ndarray | None = None  # (H, W) depth of a static (last-frame) track's pixels
@@ -173,6 +175,7 @@ def _make_track(
         poses=[np.eye(4)],
         inliers=[0],
         displacement=[0.0],
+        speed=[0.0],
         vis=mask.copy(),
         sil=mask.copy(),
     )
@@ -328,6 +331,8 @@ def segment_recording(
                 # re-fit to depth here too, so the tracked pixels follow surfaces the model has not seen
                 tr.vis = grow_mask(seeds[i], region & ~veto & ~others, depth, cfg.propagate, edges=edges)
                 cur = tr.points_at(t, "sample")
+                prev = tr.sample @ tr.poses[t - 1][:3, :3].T + tr.poses[t - 1][:3, 3]
+                tr.speed.append(float(np.max(np.linalg.norm(cur - prev, axis=1))))
                 tr.displacement.append(float(np.max(np.linalg.norm(cur - tr.sample, axis=1))))
                 tr.hand_distance.append(_distance(hp, cur))
             prev_rgb, prev_depth, prev_hand = rgb, depth, hand.mask
@@ -351,6 +356,7 @@ def segment_recording(
         np.asarray(obj.displacement),
         cfg.timing,
         hand_motion=np.asarray(obj.hand_motion),
+        speed=np.asarray(obj.speed) if len(obj.speed) == n else None,
     )
     ts = timing.time_steps
     if ts.t_start is None and timing.source["t_start"] != "user":
@@ -433,6 +439,9 @@ def segment_recording(
                     assert sec_vis is not None
                     region = _above(heights, depth, cfg) & ~hm & ~om
                     sm = grow_mask(sec_vis & ~om, region, depth, cfg.propagate) & ~om & ~hm
+        om = complete_edges(om, depth, hm)
+        if sm is not None:
+            sm = complete_edges(sm & ~om, depth, hm | om)
         masks[MaskKind.OBJECT][t] = om
         masks[MaskKind.HAND][t] = hm & ~om
         if sm is not None:

@@ -175,9 +175,11 @@ def refine_mask(
         out = res
     if neg:  # a negative point also removes the connected part of the mask under it
         n, lab = cv2.connectedComponents(out.astype(np.uint8), connectivity=8)
+        pos_labels = {int(lab[_clip_v(q, shape), _clip_u(q, shape)]) for q in pos}
         for p in neg:
-            lab0 = lab[_clip_v(p, shape), _clip_u(p, shape)]
-            if lab0 > 0 and not any(lab[_clip_v(q, shape), _clip_u(q, shape)] == lab0 for q in pos):
+            assert p.point is not None
+            near = _disk(shape, p.point[0], p.point[1], 8)
+            for lab0 in set(np.unique(lab[near]).tolist()) - {0} - pos_labels:
                 out &= lab != lab0
         out &= ~neg_mask
     if exclude is not None:

@@ -31,6 +31,7 @@ __all__ = [
     "grow_mask",
     "track_step",
     "correspondences_3d",
+    "complete_edges",
     "ColorModel",
     "color_veto",
 ]
@@ -298,6 +299,17 @@ def grow_mask(
     out = seed.copy()
     out[sl] |= np.isin(lab, hit)
     return out
+
+
+def complete_edges(mask: np.ndarray, depth: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
+    """Add the 1-px ring around ``mask`` where depth is invalid: sensors drop depth at silhouettes."""
+    if not mask.any():
+        return mask
+    ring = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mask
+    add = ring & ~valid_depth(depth)
+    if exclude is not None:
+        add &= ~exclude
+    return mask | add
 
 
 class ColorModel:

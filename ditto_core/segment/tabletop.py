@@ -34,6 +34,7 @@ class TabletopConfig:
     max_depth: float = 3.0  # m, ignore anything farther
     max_extent: float = 0.6  # m, larger segments are walls or furniture, not tabletop objects
     fill_holes: bool = True  # a tray's or box's floor enclosed by its rim belongs to it (as SAM would say)
+    floor_height: float = 0.004  # m: inside a segment's convex hull, pixels this high are its floor
     seed: int = 0  # RANSAC seed (open3d's global random seed)
 
 
@@ -241,7 +242,7 @@ def segment_tabletop(
     min_area = max(int(cfg.min_area * d.size), 20)
     labels = components(above, d, cfg.depth_edge, min_area)
     if cfg.fill_holes:
-        labels = fill_label_holes(labels, exclude)
+        labels = fill_label_holes(labels, exclude, heights=heights, floor_height=cfg.floor_height)
     segs = [s for s in segments_from_labels(labels, d, K) if s.size <= cfg.max_extent]
     if len(segs) < int(labels.max()):
         keep = np.zeros(int(labels.max()) + 1, dtype=bool)
@@ -250,29 +251,41 @@ def segment_tabletop(
     return Tabletop(plane=pl, heights=heights, above=above, labels=labels, segments=segs)
 
 
-def fill_label_holes(labels: np.ndarray, exclude: np.ndarray | None = None) -> np.ndarray:
-    """Give each segment the unlabelled pixels it encloses (holes), except ``exclude`` pixels.
+def fill_label_holes(
+    labels: np.ndarray,
+    exclude: np.ndarray | None = None,
+    *,
+    heights: np.ndarray | None = None,
+    floor_height: float = 0.004,
+) -> np.ndarray:
+    """Give each segment the raised, unlabelled pixels inside its convex hull (a tray's or box's floor).
 
-    Excluded pixels (the hand, the object standing in a tray) count as part of the enclosure, since
-    they hide the rim behind them.
+    A container's floor is lower than ``min_height`` but still ``floor_height`` above the table, and
+    its rim alone would be a poor mask (SAM would segment the whole tray). Only pixels inside the
+    segment's convex hull that stand at least ``floor_height`` above the table (``heights``, (H, W)
+    metres) are added, so the table seen through a ring or a mug's handle stays out; ``exclude``
+    pixels (hand, manipulated object) never are.
     """
     out = labels.copy()
+    if heights is None:
+        return out
     h, w = labels.shape
     free = labels == 0
-    ex = np.zeros(labels.shape, dtype=bool) if exclude is None else np.asarray(exclude, dtype=bool)
-    free &= ~ex
+    if exclude is not None:
+        free &= ~np.asarray(exclude, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        raised = free & (heights > floor_height)
+    raised = cv2.morphologyEx(raised.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)).astype(bool)
     for lab in range(1, int(labels.max()) + 1):
         ys, xs = np.nonzero(labels == lab)
-        if ys.size == 0:
+        if ys.size < 3:
             continue
-        y0, y1, x0, x1 = max(ys.min() - 1, 0), min(ys.max() + 2, h), max(xs.min() - 1, 0), min(xs.max() + 2, w)
-        m = ((labels[y0:y1, x0:x1] == lab) | ex[y0:y1, x0:x1]).astype(np.uint8)
-        # flood the outside from a padded border; what is neither outside nor the segment is a hole
-        pad = np.pad(1 - m, 1, constant_values=1)
-        ff = np.zeros((pad.shape[0] + 2, pad.shape[1] + 2), np.uint8)
-        cv2.floodFill(pad, ff, (0, 0), 2)
-        holes = (pad[1:-1, 1:-1] == 1) & free[y0:y1, x0:x1]
-        out[y0:y1, x0:x1][holes] = lab
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        hull = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        pts = np.stack([xs - x0, ys - y0], axis=1).astype(np.int32)
+        cv2.fillConvexPoly(hull, cv2.convexHull(pts), 1)
+        floor = hull.astype(bool) & raised[y0:y1, x0:x1] & (out[y0:y1, x0:x1] == 0)
+        out[y0:y1, x0:x1][floor] = lab
     return out
 
 

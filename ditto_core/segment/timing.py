@@ -60,6 +60,7 @@ def estimate_time_steps(
     config: TimingConfig | None = None,
     *,
     hand_motion: np.ndarray | None = None,
+    speed: np.ndarray | None = None,
 ) -> TimingEstimate:
     """Estimate ``t_start``/``t_stop``.
 
@@ -74,6 +75,7 @@ def estimate_time_steps(
             largest displacement of its model points).
         config: thresholds and user overrides.
         hand_motion: (N,) px, optional, NaN where unknown; entry t is the motion from frame t-1 to t.
+        speed: (N,) metres, optional, the object's motion from frame t-1 to t (else from ``displacement``).
 
     Returns:
         A :class:`TimingEstimate`; ``t_start``/``t_stop`` are None when the object never moves.
@@ -102,9 +104,9 @@ def estimate_time_steps(
         else:
             t_start = prev
         # the end of motion: speed stays below threshold for rest_frames (after the peak displacement)
-        speed = np.abs(np.diff(np.nan_to_num(x), prepend=x[0]))
+        v = np.abs(np.diff(np.nan_to_num(x), prepend=x[0])) if speed is None else np.nan_to_num(speed)
         end = n - 1
-        slow = speed < cfg.speed_threshold
+        slow = v < cfg.speed_threshold
         for i in range(onset + 1, n - cfg.rest_frames + 1):
             if slow[i : i + cfg.rest_frames].all():
                 end = i
@@ -122,9 +124,12 @@ def estimate_time_steps(
             before = [j for j in range(1, onset + 1) if moving[j]]
             if before and before[-1] >= onset - 3 * cfg.max_lead:
                 t_start = min(before[-1] + 1, onset)
+            step = np.abs(np.diff(np.nan_to_num(x), prepend=0.0)) if speed is None else np.nan_to_num(speed)
             for j in range(onset + 1, n):
                 nxt_ok = j + 1 >= n or moving[j + 1] or not np.isfinite(rel[j + 1])
-                if moving[j] and nxt_ok:
+                # a release leaves the object at rest; mid-carry flow glitches do not count
+                at_rest = step[j - 1] < 2 * cfg.speed_threshold and step[j] < 2 * cfg.speed_threshold
+                if moving[j] and nxt_ok and at_rest:
                     t_stop = j - 1
                     break
     src = {"t_start": "auto" if t_start is not None else "none", "t_stop": "auto" if t_stop is not None else "none"}

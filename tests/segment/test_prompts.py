@@ -1,0 +1,69 @@
+"""Point and box prompts select and correct masks (GrabCut seeded with depth)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ditto_core.errors import InvalidConfig
+from ditto_core.recording import MaskKind
+from ditto_core.segment.prompts import Prompt, parse_prompt, refine_mask
+from ditto_core.segment.tabletop import segment_tabletop
+
+from .conftest import real_frame
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum()) / max(float((a | b).sum()), 1.0)
+
+
+@pytest.fixture(scope="module")
+def mustard():
+    rgb, depth, K = real_frame("mustard")
+    return rgb, depth, segment_tabletop(depth, K)
+
+
+def test_point_prompt_on_the_object_selects_it(mustard) -> None:
+    rgb, depth, top = mustard
+    seg = top.segments[0]
+    ys, xs = np.nonzero(seg.mask)
+    m = refine_mask(rgb, depth, top, [Prompt(MaskKind.OBJECT, point=(float(xs.mean()), float(ys.mean())))])
+    assert iou(m, seg.mask) > 0.8
+    assert m[int(ys.mean()), int(xs.mean())]
+
+
+def test_point_prompt_elsewhere_selects_another_region(mustard) -> None:
+    rgb, depth, top = mustard
+    obj = top.segments[0].mask
+    # the far-away jelly box (top left of the image) instead of the automatic choice
+    p = Prompt(MaskKind.OBJECT, point=(225.0, 38.0))
+    m = refine_mask(rgb, depth, top, [p], initial=obj)
+    assert m[38, 225]
+    assert (m & obj).sum() == 0
+    assert 50 < m.sum() < 20000
+
+
+def test_negative_point_removes_and_box_restricts(mustard) -> None:
+    rgb, depth, top = mustard
+    obj = top.segments[0].mask
+    ys, xs = np.nonzero(obj)
+    u, v = float(xs.mean()), float(ys.mean())
+    neg = refine_mask(rgb, depth, top, [Prompt(MaskKind.OBJECT, point=(u, v), positive=False)], initial=obj)
+    assert not neg[int(v), int(u)] and neg.sum() < 0.2 * obj.sum()
+    x0, y0, x1, y1 = xs.min(), ys.min(), xs.max(), ys.max()
+    box = refine_mask(rgb, depth, top, [Prompt(MaskKind.OBJECT, box=(x0 - 10, y0 - 10, x1 + 10, y1 + 10))])
+    assert iou(box, obj) > 0.8
+    assert not box[: max(y0 - 11, 0)].any()
+
+
+def test_parse_prompt() -> None:
+    assert parse_prompt("object:320,240") == Prompt(MaskKind.OBJECT, point=(320.0, 240.0))
+    neg = Prompt(MaskKind.SECONDARY, point=(1.0, 2.0), positive=False, frame=12)
+    assert parse_prompt("secondary-neg@12:1,2") == neg
+    assert parse_prompt("object:3,4,1,2", box=True).box == (1.0, 2.0, 3.0, 4.0)
+    with pytest.raises(InvalidConfig, match="valid kinds are object, secondary, hand"):
+        parse_prompt("mug:1,2")
+    with pytest.raises(InvalidConfig, match="expected 2"):
+        parse_prompt("object:1,2,3")
+    with pytest.raises(InvalidConfig, match="cannot be negative"):
+        parse_prompt("object-neg:1,2,3,4", box=True)
