@@ -117,6 +117,11 @@ def test_upload_demo_shows_it_in_the_list(page: Page, live_server: LiveServer, d
     page.wait_for_selector("[data-testid=frame-tile]")
     assert page.locator("[data-testid=frame-tile]").count() == demo["num_frames"]
     page.locator(".frame-info", has_text="masks: object").wait_for()
+    # Usable at 1280x800: no horizontal scrolling, the large view, strip and Extract in the first screen.
+    assert page.evaluate("document.documentElement.scrollWidth") <= 1280
+    for testid in ("large-view", "frame-strip", "extract-button"):
+        box = page.locator(f"[data-testid={testid}]").bounding_box()
+        assert box is not None and box["y"] < 800 and box["x"] + box["width"] <= 1280, (testid, box)
 
 
 def test_refused_upload_shows_the_api_message(
@@ -132,7 +137,8 @@ def test_refused_upload_shows_the_api_message(
     console.allow.append(f"status of {code}")
     page.goto(live_server.url + "/")
     page.wait_for_selector("[data-testid=demo-upload]", state="attached")
-    n_rows = page.locator("[data-testid=demo-row]").count()
+    n_rows = len(api_get(live_server, "demos"))
+    page.wait_for_function("n => document.querySelectorAll('[data-testid=demo-row]').length === n", arg=n_rows)
     page.set_input_files("[data-testid=demo-upload]", str(bad))
     page.locator("[data-testid=error-banner]").wait_for(state="visible")
     assert banner(page) == expected

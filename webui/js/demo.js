@@ -80,7 +80,7 @@ export async function renderDemoPage(root, crumbs, demoId) {
         t_start: tStart.value === "" ? null : Number(tStart.value),
         t_stop: tStop.value === "" ? null : Number(tStop.value),
       };
-      demo = { ...demo, ...(await patch(base, body)) };
+      Object.assign(demo, await patch(base, body)); // in place: the panels hold this object
       tStart.value = demo.t_start ?? "";
       tStop.value = demo.t_stop ?? "";
       refreshTiles();

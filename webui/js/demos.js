@@ -2,6 +2,7 @@
 
 import { del, get, upload } from "./api.js";
 import { busy, clearError, h, progressBar, showError } from "./dom.js";
+import { TERMINAL, followJob, showJob } from "./jobs.js";
 
 export const frameCount = (d) => d.num_frames ?? d.frame_count ?? d.n_frames ?? d.frames ?? "?";
 
@@ -114,5 +115,27 @@ export async function renderDemoList(root, crumbs) {
     h("section", { class: "card" }, h("h2", {}, "Demonstrations"), table, empty),
   );
   await refresh();
-  return null;
+  // On a first start the server renders a sample demonstration in the background: show its progress.
+  let stopped = false;
+  try {
+    const jobs = await get("jobs?kind=sample_demo");
+    const job = (Array.isArray(jobs) ? jobs : []).find((j) => !TERMINAL.has(j.status));
+    if (job) {
+      const sampleBar = progressBar("sample-progress");
+      const note = h("p", { class: "muted" }, "Rendering the sample demonstration…");
+      root.querySelector(".card:last-child").append(note, sampleBar);
+      followJob(job, (j) => !stopped && showJob(sampleBar, j))
+        .then(() => !stopped && refresh())
+        .catch((err) => !stopped && showError(err))
+        .finally(() => {
+          note.remove();
+          sampleBar.remove();
+        });
+    }
+  } catch {
+    /* job listing unavailable: nothing to show */
+  }
+  return () => {
+    stopped = true;
+  };
 }

@@ -33,6 +33,19 @@ export function extractPanel(ctx) {
     title: "how many frames to sample between t_start and t_stop (the paper uses 11)",
   });
   const masked = h("input", { type: "checkbox", checked: true, "data-testid": "extract-masked" });
+  // Fast demonstrations (like the rendered ones) track better frame by frame on whole images.
+  const everyFrame = h("button", {
+    type: "button",
+    class: "ghost small",
+    title: "sample every frame from t_start to t_stop and track on whole images",
+    onclick: () => {
+      const d = ctx.demo;
+      if (d.t_start !== null && d.t_start !== undefined && d.t_stop !== null && d.t_stop !== undefined) {
+        nFrames.value = String(Math.max(2, d.t_stop - d.t_start + 1));
+      }
+      masked.checked = false;
+    },
+  }, "every frame");
   const button = h("button", { type: "button", class: "primary", "data-testid": "extract-button" }, "Extract trajectory");
   const bar = progressBar("job-progress");
   const out = h("div", { class: "traj-out" });
@@ -130,9 +143,14 @@ export function extractPanel(ctx) {
       method,
       h("label", { title: nFrames.title }, "frames ", nFrames),
       h("label", { class: "toggle", title: "track on images masked to the object (off: whole images)" }, masked, "masked"),
+      everyFrame,
       button,
     ),
-    h("p", { class: "muted small" }, "Bad frames are skipped when sampling frames."),
+    h(
+      "p",
+      { class: "muted small" },
+      "Bad frames are skipped when sampling frames. If tracking fails on a fast demonstration, try “every frame”.",
+    ),
     bar,
     out,
   );
