@@ -63,7 +63,8 @@ class GraspConfig:
     elevations_deg: tuple[float, ...] = (-90.0, -65.0, -40.0, -15.0, 0.0)  # approach elevation (down = -90)
     azimuths: int = 12  # approach azimuths per elevation
     rolls: int = 8  # rotations about the approach over 180 deg
-    x_offsets: tuple[float, ...] = (-0.012, 0.0, 0.012)  # lateral offsets along the finger width axis
+    x_step: float = 0.012  # lateral spacing of grasp centres along the finger width axis (over the object)
+    max_x_positions: int = 15  # at most this many lateral positions per orientation
     depths: tuple[float, ...] = (0.008, 0.016, 0.024, 0.034)  # tcp past the first surface point
     clearance: float = 0.006  # free space required on each side of the object when open
     min_width: float = 0.004  # thinner is not a grasp (noise)
@@ -74,7 +75,8 @@ class GraspConfig:
     voxel: float = 0.004  # downsampling of the clouds
     scene_radius: float = 0.3  # scene points this close to the object are checked for collisions
     max_grasps: int = 200
-    min_quality: float = 0.4  # weaker candidates (edge and corner pinches) are dropped
+    min_quality: float = 0.15  # weaker candidates are dropped
+    min_antipodal: float = 0.3  # contacts this far from antipodal (edge and corner pinches) are dropped
     rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
 
 
@@ -201,6 +203,7 @@ def sample_antipodal_grasps(
     gripper: GripperGeometry | None = None,
     object_normals: np.ndarray | None = None,
     free_space: FreeSpace | None = None,
+    reach_origin: np.ndarray | None = None,
 ) -> list[Grasp]:
     """Antipodal grasps on a single-view object cloud, free of collisions with the scene cloud.
 
@@ -210,6 +213,8 @@ def sample_antipodal_grasps(
         viewpoint: (3,) camera centre in the same frame (orients the normals).
         free_space: the depth image's view of free space; fingers must not enter space hidden behind
             observed surfaces (a single view does not show the back of the object).
+        reach_origin: (3,) the arm's base; approaches from the far side of the object (pointing back at
+            the arm) are skipped as unreachable.
     Returns:
         grasps sorted by quality, best first (possibly empty; :func:`rank_grasps` raises on empty).
     """
@@ -228,62 +233,88 @@ def sample_antipodal_grasps(
     cos_cone = np.cos(np.deg2rad(cfg.friction_cone_deg))
     half_open = g.max_opening / 2
     out: list[Grasp] = []
+    base_dir = None if reach_origin is None else np.asarray(centroid - reach_origin, dtype=np.float64)
+    if base_dir is not None:
+        base_dir[2] = 0.0
+        n_bd = float(np.linalg.norm(base_dir))
+        base_dir = base_dir / n_bd if n_bd > 1e-6 else None
+    m = cfg.collision_margin
     for R in _approach_frames(cfg):
+        a = R[:, 2]
+        if base_dir is not None and a[2] > -0.95 and float(a @ base_dir) < -0.3:
+            continue  # the hand would have to come from behind the object, away from the arm
         Po = (obj - centroid) @ R  # object in the rotated frame (x width, y closing, z approach)
         Ps = (scene - centroid) @ R
-        # only the slab the hand can sweep matters for this orientation (keeps the checks cheap)
-        reach_x = g.palm_half_x + max(abs(x) for x in cfg.x_offsets) + cfg.collision_margin
-        Ps = Ps[(np.abs(Ps[:, 0]) < reach_x) & (np.abs(Ps[:, 1]) < g.palm_half_y + g.max_opening)]
         No = normals @ R
-        for cx in cfg.x_offsets:
-            col = np.abs(Po[:, 0] - cx) < g.pad_half_width
-            if col.sum() < cfg.min_contact_points:
+        # points sorted along x: each lateral position works on a thin slice (fast)
+        oo = np.argsort(Po[:, 0])
+        Po, No = Po[oo], No[oo]
+        so = np.argsort(Ps[:, 0])
+        Ps = Ps[so]
+        pox, psx = Po[:, 0], Ps[:, 0]
+        # lateral grasp positions across the object (a drawer front is wider than its handle)
+        x_lo, x_hi = np.percentile(pox, [1, 99])
+        n_x = int(min(cfg.max_x_positions, max(1, np.floor((x_hi - x_lo) / cfg.x_step) + 1)))
+        xs = np.linspace(x_lo, x_hi, n_x) if n_x > 1 else np.array([0.5 * (x_lo + x_hi)])
+        for cx in np.unique(np.concatenate([xs, [0.0]])):
+            i0, i1 = np.searchsorted(pox, [cx - g.pad_half_width, cx + g.pad_half_width])
+            if i1 - i0 < cfg.min_contact_points:
                 continue
-            z_first = float(Po[col, 2].min())
-            z_last = float(Po[col, 2].max())
+            C = Po[i0:i1]  # the column between the pads
+            NC = No[i0:i1]
+            j0, j1 = np.searchsorted(psx, [cx - g.palm_half_x - m, cx + g.palm_half_x + m])
+            S = Ps[j0:j1] - np.array([cx, 0.0, 0.0])  # scene slab the hand sweeps, x centred
+            z_first = float(C[:, 2].min())
+            z_last = float(C[:, 2].max())
             for depth in cfg.depths:
                 if depth > (z_last - z_first) + g.pad_half_height:
                     continue
                 tz = z_first + depth
-                pad = col & (np.abs(Po[:, 2] - tz) < g.pad_half_height)
+                pad = np.abs(C[:, 2] - tz) < g.pad_half_height
                 if pad.sum() < cfg.min_contact_points:
                     continue
-                ypad = Po[pad, 1]
+                ypad = C[pad, 1]
                 cy = 0.5 * (ypad.max() + ypad.min())
-                swept = col & (Po[:, 2] > tz - g.finger_length) & (Po[:, 2] < tz + g.tip_beyond_tcp)
-                ys = Po[swept, 1] - cy
+                swept = (C[:, 2] > tz - g.finger_length) & (C[:, 2] < tz + g.tip_beyond_tcp)
+                # the part between the open fingers must fit; object points beyond the fingers are
+                # obstacles like any other (the scene cloud holds them: the finger check rejects)
+                swept &= np.abs(C[:, 1] - cy) < half_open
+                if not swept.any():
+                    continue
+                ys = C[swept, 1] - cy
                 width = float(ys.max() - ys.min())
                 pad_width = float(ypad.max() - ypad.min())
                 if width < cfg.min_width or width > g.max_opening - 2 * cfg.clearance:
                     continue
                 if pad_width < 0.7 * width:  # the widest part must be between the pads, not above them
                     continue
-                # antipodality: normals at the two contact patches along -/+ closing axis
-                yp = Po[pad, 1]
-                npad = No[pad]
-                left = yp < yp.min() + 0.004
-                right = yp > yp.max() - 0.004
+                # antipodality: normals at the two contact patches along -/+ closing axis;
                 # 1 for normals along the closing axis, 0 at the friction cone's border and beyond
+                npad = NC[pad]
+                left = ypad < ypad.min() + 0.004
+                right = ypad > ypad.max() - 0.004
                 al = float(np.mean(np.clip((-npad[left, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if left.any() else 0.0
                 ar = float(np.mean(np.clip((npad[right, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if right.any() else 0.0
                 antipodal = max(al, ar) * 0.6 + min(al, ar) * 0.4
-                if antipodal < 0.15:
+                if antipodal < cfg.min_antipodal:
                     continue
                 # collisions of the open fingers and the palm along the approach corridor
-                q = Ps - np.array([cx, cy, tz])
-                m = cfg.collision_margin
+                qy = np.abs(S[:, 1] - cy)
+                qz = S[:, 2] - tz
                 zlo = -g.finger_length - cfg.pregrasp_distance
-                in_x = np.abs(q[:, 0]) < g.finger_half_width + m
-                in_z = (q[:, 2] > zlo) & (q[:, 2] < g.tip_beyond_tcp + m)
-                ay = np.abs(q[:, 1])
-                fingers = in_x & in_z & (ay > half_open - m) & (ay < half_open + g.finger_thickness + m)
+                fingers = (
+                    (np.abs(S[:, 0]) < g.finger_half_width + m)
+                    & (qz > zlo)
+                    & (qz < g.tip_beyond_tcp + m)
+                    & (qy > half_open - m)
+                    & (qy < half_open + g.finger_thickness + m)
+                )
                 if fingers.any():
                     continue
                 palm = (
-                    (np.abs(q[:, 0]) < g.palm_half_x + m)
-                    & (ay < g.palm_half_y + m)
-                    & (q[:, 2] < -g.finger_length + m)
-                    & (q[:, 2] > -g.finger_length - g.palm_depth - cfg.pregrasp_distance)
+                    (qy < g.palm_half_y + m)
+                    & (qz < -g.finger_length + m)
+                    & (qz > -g.finger_length - g.palm_depth - cfg.pregrasp_distance)
                 )
                 if palm.any():
                     continue

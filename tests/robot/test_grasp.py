@@ -54,7 +54,8 @@ def test_too_wide_object_has_no_grasp() -> None:
     rng = np.random.default_rng(2)
     obj = _box_cloud((0.1, 0.1, 0.04), rng)  # 20 cm: wider than the 8 cm stroke
     scene = np.concatenate([obj, _table(rng)])
-    grasps = sample_antipodal_grasps(obj, scene, viewpoint=VIEW, config=CFG)
+    # the arm stands on the camera's side: approaches from the hidden far side are not considered
+    grasps = sample_antipodal_grasps(obj, scene, viewpoint=VIEW, config=CFG, reach_origin=np.array([0, -0.7, 0]))
     with pytest.raises(NoReachableGrasp):
         rank_grasps(grasps, hand_position=None)
 
