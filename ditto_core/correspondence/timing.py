@@ -3,6 +3,7 @@
 A synthetic 640x480 pair (a textured disk of radius 100 px over a textured background, moved by a known
 small rotation and shift, like two frames of a demonstration) is matched ``--runs`` times per method after
 one warm-up call (which loads the model and is reported apart); the table gives the median wall time, the
+median CPU time of the process (all threads; less sensitive to other jobs on a shared machine), the
 number of correspondences and their median error against the known warp. RAFT and LoFTR need weight
 files (DITTO_RAFT_WEIGHTS, DITTO_LOFTR_WEIGHTS); ``--random-weights`` times them with randomly
 initialised weights instead (same architecture and cost, meaningless matches: no accuracy is reported).
@@ -61,22 +62,25 @@ def synthetic_pair(
 
 
 def time_method(spec: str, pair: tuple[np.ndarray, ...], runs: int, **opts: object) -> dict[str, float]:
-    """Warm-up time, median/min time over ``runs`` calls, correspondence count and median error [px]."""
+    """Warm-up time, median/min wall time and median CPU time (all threads) over ``runs`` calls, correspondence
+    count and median error [px]."""
     image_a, image_b, mask_a, A = pair
     method = get_method(spec, **opts)
     start = time.perf_counter()
     c = method(image_a, image_b, mask_a)
     warmup = time.perf_counter() - start
-    times = []
+    times, cpu = [], []
     for _ in range(runs):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         c = method(image_a, image_b, mask_a)
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
     error = np.linalg.norm(c.points_b - (c.points_a @ A[:, :2].T + A[:, 2]), axis=1)
     return {
         "warmup_s": warmup,
         "median_s": statistics.median(times),
         "min_s": min(times),
+        "cpu_s": statistics.median(cpu),
         "count": float(len(c)),
         "median_error_px": float(np.median(error)) if len(c) else float("nan"),
     }
@@ -113,8 +117,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     threads = torch.get_num_threads()
     print(f"# {os.cpu_count()} CPUs, torch {torch.__version__} with {threads} threads, OpenCV {cv2.__version__}")
     print("# load average before: " + ", ".join(f"{v:.1f}" for v in os.getloadavg()))
-    print("| method | median s/pair | min s | warm-up s (load) | correspondences | median error px |")
-    print("|---|---|---|---|---|---|")
+    print("| method | median s/pair | min s | CPU s/pair | warm-up s (load) | correspondences | median error px |")
+    print("|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         extra = _random_weights(Path(tmp)) if args.random_weights else {}
         for spec in args.methods:
@@ -123,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             try:
                 r = time_method(spec, pair, args.runs, **opts)
             except DittoError as exc:
-                print(f"| {spec} | - | - | - | - | skipped: {exc} |")
+                print(f"| {spec} | - | - | - | - | - | skipped: {exc} |")
                 continue
             error = "(random weights)" if opts else f"{r['median_error_px']:.2f}"
             cells = [

@@ -62,7 +62,7 @@ def test_timing_script_runs(capsys: pytest.CaptureFixture[str], monkeypatch: pyt
     monkeypatch.delenv("DITTO_RAFT_WEIGHTS", raising=False)
     assert main(["--methods", "dis", "raft", "--runs", "1", "--size", "160x120"]) == 0
     out = capsys.readouterr().out
-    assert "| dis |" in out and "| raft | - | - | - | - | skipped: RAFT needs a local weight file" in out
+    assert "| dis |" in out and "| raft | - | - | - | - | - | skipped: RAFT needs a local weight file" in out
 
 
 @pytest.mark.parametrize(
