@@ -55,12 +55,14 @@ class LiveServer:
         return f"{self.url}/api/v1/{path.lstrip('/')}"
 
 
-@pytest.fixture(scope="session")
-def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+@contextlib.contextmanager
+def serve(
+    tmp: Path, *, extra_env: dict[str, str] | None = None, log_name: str = "e2e-serve.log"
+) -> Iterator[LiveServer]:
+    """Run ``ditto serve`` on free loopback ports with the data dir ``tmp/data`` until the block ends."""
     pytest.importorskip("playwright")
     if not Path(CHROMIUM).exists():
         pytest.skip(f"{CHROMIUM} is missing (scripts/setup.sh installs Debian's chromium)")
-    tmp = tmp_path_factory.mktemp("e2e")
     data = tmp / "data"
     port, vport = free_port(), free_port()
     log = tmp / "serve.log"
@@ -73,6 +75,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
         "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ['PYTHONPATH']}" if os.environ.get("PYTHONPATH") else str(ROOT),
     }
     env.pop("DITTO_API_TOKEN", None)
+    env.update(extra_env or {})
     cmd = [sys.executable, "-m", "ditto_core.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
     cmd += ["--data-dir", str(data), "--no-sample"]
     with open(log, "wb") as out:
@@ -100,7 +103,13 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
             proc.kill()
             proc.wait(timeout=5)
         ARTIFACTS.mkdir(exist_ok=True)
-        shutil.copy(log, ARTIFACTS / "e2e-serve.log")
+        shutil.copy(log, ARTIFACTS / log_name)
+
+
+@pytest.fixture(scope="session")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    with serve(tmp_path_factory.mktemp("e2e")) as server:
+        yield server
 
 
 @pytest.fixture(scope="session")

@@ -408,3 +408,35 @@ def test_point_prompt_on_the_large_view_resegments_that_frame(page: Page, live_s
     assert after[int(round(cy)), int(round(cx))], "the prompted pixel is outside the new object mask"
     # Other frames keep their masks.
     assert {m["source"] for m in frames[frame + 1]["masks"]} == {"imported"}
+
+
+def test_with_an_api_token_the_page_asks_for_it_and_then_works(
+    page: Page, console: ConsoleLog, demo_zip: Path, tmp_path: Path
+) -> None:
+    from .conftest import serve
+
+    token = "e2e-secret-token"
+    with serve(tmp_path, extra_env={"DITTO_API_TOKEN": token}, log_name="e2e-serve-token.log") as server:
+        req = urllib.request.Request(server.api("demos"), headers={"Authorization": f"Bearer {token}"})
+        with urllib.request.urlopen(req, timeout=10) as r:
+            assert json.loads(r.read()) == []
+        console.allow.append("status of 401")  # the first requests, before the token is given
+        page.goto(server.url + "/")
+        page.locator("[data-testid=error-banner]").wait_for(state="visible")
+        assert "bearer token" in banner(page)
+        page.once("dialog", lambda d: d.accept(token))
+        page.click("#token-button")
+        page.wait_for_function("() => document.getElementById('error-banner').hidden")
+        # Upload with the token (XHR sends the header), then the demo page loads its images as blobs.
+        page.set_input_files("[data-testid=demo-upload]", str(demo_zip))
+        row = page.locator("[data-testid=demo-row]", has_text=demo_zip.stem)
+        row.wait_for(timeout=60_000)
+        row.locator("a").click()
+        page.locator(".frame-info", has_text="masks: object").wait_for()
+        assert banner(page) == ""
+        drawn = page.eval_on_selector(
+            "[data-testid=large-view]",
+            "c => { const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
+            " let s = 0; for (let i = 0; i < d.length; i += 4) s += d[i]; return s / (d.length / 4); }",
+        )
+        assert drawn > 10, "the large view stayed black"
