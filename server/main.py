@@ -71,7 +71,7 @@ def schedule_sample_demo(state: AppState) -> int | None:
             s,
             backend=state.backend,
             kind=JobKind.SAMPLE_DEMO,
-            params={"task": "coke_tray", "seed": 0, "resolution": [320, 240]},
+            params={"task": "coke_tray", "seed": 0, "resolution": [int(v) for v in state.settings.sample_resolution]},
         )
         return job.id
 

@@ -54,6 +54,7 @@ class Settings(BaseSettings):
 
     # Extras
     sample_demo: bool = Field(default=True, description="render and import the sample demonstration on first start")
+    sample_resolution: tuple[int, int] = Field(default=(320, 240), description="(width, height) of the sample")
     viewer: bool = True
     viewer_port: int = 8081
     blob_fsync: bool = True

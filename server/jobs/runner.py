@@ -60,6 +60,8 @@ class Progress:
         self._last = 0.0
         self._stage = ""
         self.lo, self.hi = 0.0, 1.0  # sub-range for nested stages
+        self.write_s = 0.0  # time spent recording progress (bookkeeping overhead of the job)
+        self.writes = 0
 
     def sub(self, lo: float, hi: float) -> Progress:
         p = Progress(self.ctx, self.job_id, min_interval_s=self.min_interval_s)
@@ -72,6 +74,14 @@ class Progress:
             return
         self._last, self._stage = now, stage
         f = self.lo + (self.hi - self.lo) * min(max(float(fraction), 0.0), 1.0)
+        self.writes += 1
+        t0 = time.perf_counter()
+        try:
+            self._write(f, stage)
+        finally:
+            self.write_s += time.perf_counter() - t0
+
+    def _write(self, f: float, stage: str) -> None:
         with self.ctx.db.write() as s:
             job = s.get(Job, self.job_id)
             if job is None:

@@ -250,7 +250,14 @@ def extract_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], pro
         bad = bad_frames(s, demo_id)
     t1 = time.perf_counter()
     doc = extract_trajectory(rec, config, bad_frames=bad, progress=progress)
-    log.info("extract job %s: recording %.2f s, extract_trajectory %.2f s", job_id, t1 - t0, time.perf_counter() - t1)
+    log.info(
+        "extract job %s: recording %.2f s, extract_trajectory %.2f s (progress: %d writes, %.2f s)",
+        job_id,
+        t1 - t0,
+        time.perf_counter() - t1,
+        progress.writes,
+        progress.write_s,
+    )
     data = doc.model_dump(mode="json")
     data["episode"] = f"demo:{demo_id}"
     steps = data.get("steps") or []

@@ -97,7 +97,7 @@ def test_two_celery_workers_share_the_jobs(celery_env) -> None:
     app, workers = celery_env
     with TestClient(app) as client:
         assert client.get("/healthz").json()["job_backend"] == "celery"
-        ids = [_submit(client, seconds=1.5) for _ in range(4)]
+        ids = [_submit(client, seconds=1.0) for _ in range(4)]
         done = [_wait(client, i, {"succeeded", "failed", "cancelled"}) for i in ids]
         assert [j["status"] for j in done] == ["succeeded"] * 4, done
         pids = {int(j["worker"].rsplit(":", 1)[1]) for j in done}

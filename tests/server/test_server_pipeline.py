@@ -131,7 +131,9 @@ def test_extract_segment_warp_run_through_the_api(client: TestClient, synthetic:
 
 def test_sample_demo_on_first_start(tmp_path: Path) -> None:
     pytest.importorskip("ditto_core.bench.make")
-    settings = Settings(data_dir=tmp_path / "d", sample_demo=True, viewer=False, workers=1, blob_fsync=False)
+    settings = Settings(
+        data_dir=tmp_path / "d", sample_demo=True, sample_resolution=(160, 120), viewer=False, workers=1
+    )
     with TestClient(create_app(settings)) as client:
         jobs = client.get("/api/v1/jobs").json()
         assert [j["kind"] for j in jobs] == ["sample_demo"]
@@ -144,7 +146,7 @@ def test_sample_demo_on_first_start(tmp_path: Path) -> None:
             True,
             "ditto",
         )
-        assert demo["intrinsics"]["width"] == 320 and demo["num_frames"] > 11
+        assert demo["intrinsics"]["width"] == 160 and demo["num_frames"] > 11
     with TestClient(create_app(settings)) as client:  # not made again
         assert len(client.get("/api/v1/jobs").json()) == 1
         assert len(client.get("/api/v1/demos").json()) == 1
