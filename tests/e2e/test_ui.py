@@ -224,6 +224,11 @@ def test_extract_shows_progress_plot_and_step_metrics(page: Page, live_server: L
     assert page.locator("[data-testid=traj-step].weak").count() == len(weak)
     if weak:
         assert "weak step" in (page.locator("[data-testid=traj-warnings]").text_content() or "")
+    # A click on the plot selects that sampled frame in the large view and the strip.
+    f = doc["frames"][5]
+    plot.locator(f"rect.frame-hit[data-frame='{f}']").click()
+    page.wait_for_selector(f"[data-testid=frame-tile][data-index='{f}'][aria-selected='true']")
+    page.locator(".frame-info", has_text=f"Frame {f} ").wait_for()
     # After a reload the page shows the stored trajectory again.
     page.reload()
     page.wait_for_selector("[data-testid=trajectory-plot]")

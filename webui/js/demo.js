@@ -441,6 +441,7 @@ export async function renderDemoPage(root, crumbs, demoId) {
     demo,
     store,
     badFrames: () => frames.filter((f) => f.bad).map((f) => f.index),
+    selectFrame: (i) => select(i),
     onTrajectory: (traj) => {
       state.sampled = new Set((traj && traj.document && traj.document.frames) || []);
       refreshTiles();

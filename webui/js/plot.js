@@ -114,7 +114,7 @@ function panel(svg, { x0, y0, w, h, frames, series, title, unit, weak }) {
 }
 
 /** Build the <svg data-testid="trajectory-plot"> for a TRAJ document. */
-export function trajectoryPlot(doc, { width = 560, height = 360 } = {}) {
+export function trajectoryPlot(doc, { width = 560, height = 360, onFrame = null } = {}) {
   const ser = trajectorySeries(doc);
   const weak = (doc.steps || []).map((st) => !!st.weak);
   const svg = s("svg", {
@@ -159,5 +159,17 @@ export function trajectoryPlot(doc, { width = 560, height = 360 } = {}) {
     ],
   });
   svg.append(s("text", { x: left + w / 2, y: height - 4, "text-anchor": "middle", class: "tick" }, "frame"));
+  // One invisible column per sampled frame: hovering names it, a click selects it (onFrame).
+  const f0 = ser.frames[0];
+  const f1 = ser.frames[ser.frames.length - 1] === f0 ? f0 + 1 : ser.frames[ser.frames.length - 1];
+  const X = (f) => left + ((f - f0) / (f1 - f0)) * w;
+  ser.frames.forEach((f, i) => {
+    const prev = i > 0 ? (X(ser.frames[i - 1]) + X(f)) / 2 : left;
+    const next = i < ser.frames.length - 1 ? (X(ser.frames[i + 1]) + X(f)) / 2 : left + w;
+    const col = s("rect", { x: prev, y: 24, width: Math.max(1, next - prev), height: height - 48, fill: "transparent", class: "frame-hit", "data-frame": f });
+    col.append(s("title", {}, `frame ${f}: x ${ser.x[i].toFixed(1)} y ${ser.y[i].toFixed(1)} z ${ser.z[i].toFixed(1)} cm, ${ser.angle[i].toFixed(1)}°`));
+    if (onFrame) col.addEventListener("click", () => onFrame(f));
+    svg.append(col);
+  });
   return svg;
 }

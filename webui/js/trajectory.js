@@ -88,7 +88,7 @@ export function extractPanel(ctx) {
       warnings.length
         ? warningList(warnings, { testid: "traj-warnings" })
         : h("p", { class: "ok" }, "No weak steps."),
-      trajectoryPlot(doc),
+      trajectoryPlot(doc, { onFrame: ctx.selectFrame }),
       h(
         "details",
         { class: "steps", open: steps.length <= 12 },
