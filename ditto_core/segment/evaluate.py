@@ -94,9 +94,9 @@ def evaluate_episode(
     rec = load_recording(ep)
     gt = load_ground_truth(ep)
     rec = replace(rec, time_steps=TimeSteps())  # never let the GT timing in the episode leak in
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = segment_recording(rec)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     n = rec.num_frames
     gmask: dict[MaskKind, list[np.ndarray | None]] = {k: [load_gt_mask(ep, k, i) for i in range(n)] for k in MaskKind}
     obj0 = gmask[MaskKind.OBJECT][0]
@@ -119,6 +119,8 @@ def evaluate_episode(
         "frames": n,
         "sampled_frames": pick,
         "seconds_per_frame": wall / n,
+        # CPU seconds of this process (all its threads): the fair number on a shared, loaded machine
+        "cpu_seconds_per_frame": cpu / n,
         "object_source": res.report.object_source,
         "secondary_source": res.report.secondary_source,
         "warnings": res.report.warnings[:5],
@@ -186,6 +188,7 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "t_start_within_2": f"{sum(e <= 2 for e in ts)}/{len(rows)}",
         "t_stop_within_2": f"{sum(e <= 2 for e in tp)}/{len(rows)}",
         "seconds_per_frame_mean": float(np.mean([r["seconds_per_frame"] for r in rows])),
+        "cpu_seconds_per_frame_mean": float(np.mean([r["cpu_seconds_per_frame"] for r in rows])),
         "traj_step_error_gt_masks_m": float(np.mean(se_g)) if se_g else None,
         "traj_step_error_our_masks_m": float(np.mean(se_o)) if se_o else None,
         "traj_translation_gt_masks_m": float(np.mean(te_g)) if te_g else None,
@@ -250,7 +253,8 @@ def main(argv: list[str] | None = None) -> int:
             traj = f"{r.get('traj_error', '-')} | -"
         print(
             f"| {r['task']} | {_fmt(r['object_iou'])} | {_fmt(r.get('secondary_iou'))} | {_fmt(r['hand_iou'])} | "
-            f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | {r['seconds_per_frame']:.3f} | {traj} |"
+            f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | "
+            f"{r['seconds_per_frame']:.3f} / {r['cpu_seconds_per_frame']:.3f} | {traj} |"
         )
     print()
     for key, v in summary.items():

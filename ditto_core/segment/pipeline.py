@@ -61,7 +61,8 @@ class SegmentConfig:
     max_candidates: int = 8  # track at most this many first-frame segments (largest first)
     contact_distance: float = 0.03  # m: a segment the hand comes this close to counts as touched
     min_motion: float = 0.01  # m: a segment that moves less was not manipulated
-    secondary_max_distance: float = 0.05  # m: no secondary object when every segment is farther
+    secondary_max_distance: float = 0.05  # m: no secondary object when every segment is farther ...
+    secondary_max_distance_known: float = 0.2  # m: ... except objects already there in frame 0 (a bowl poured into)
     bottom_height: float = 0.003  # m: first-frame masks grow down to this height above the table
     carry_min_inliers: int = 150  # fewer object inliers while held: take the motion of the holding hand
     carry_occlusion: float = 0.4  # "held": the hand covers this fraction of the rendered object and touches it
@@ -376,28 +377,29 @@ def segment_recording(
         excl = hand_l | cv2.dilate(obj_l.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         table_l = segment_tabletop(depth_l, K, cfg.table, plane=plane, exclude=excl)
         obj_pts = np.concatenate([obj.points_at(t_last, "sample"), lift_depth(depth_l, K, obj_l)[0]])
-        choice = choose_secondary(
-            [s.mask for s in table_l.segments],
-            depth_l,
-            K,
-            obj_pts,
-            max_distance=cfg.secondary_max_distance,
-            seed=cfg.seed,
-        )
-        if choice.index is not None:
-            seg_mask = table_l.segments[choice.index].mask
-            sec_distance = float(choice.distances[choice.index])
+        segs_l = [sg.mask for sg in table_l.segments]
+        # which first-frame object each last-step segment is (objects present from the start are preferred)
+        sils = {
+            i: render_points(tr.points_at(t_last), K, cfg.propagate.splat_close)[0]
+            for i, tr in enumerate(tracks)
+            if i != obj_i
+        }
+        owner: list[int | None] = []
+        for m in segs_l:
+            ov = {i: float((sil & m).sum()) / max(float(m.sum()), 1.0) for i, sil in sils.items()}
+            best = max(ov, key=lambda i: ov[i]) if ov else None
+            owner.append(best if best is not None and ov[best] >= 0.3 else None)
+        choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed)
+        d = choice.distances
+        known = [j for j in range(len(segs_l)) if owner[j] is not None and d[j] <= cfg.secondary_max_distance_known]
+        other = [j for j in range(len(segs_l)) if d[j] <= cfg.secondary_max_distance]
+        pick = min(known, key=lambda j: d[j]) if known else (min(other, key=lambda j: d[j]) if other else None)
+        if pick is not None:
+            seg_mask = segs_l[pick]
+            sec_distance = float(d[pick])
             secondary_source = "auto"
-            best, best_overlap = None, 0.0
-            for i, tr in enumerate(tracks):
-                if i == obj_i:
-                    continue
-                sil, _ = render_points(tr.points_at(t_last), K, cfg.propagate.splat_close)
-                ov = float((sil & seg_mask).sum()) / max(float(seg_mask.sum()), 1.0)
-                if ov > best_overlap:
-                    best, best_overlap = i, ov
-            if best is not None and best_overlap >= 0.3:
-                sec_i = best
+            if owner[pick] is not None:
+                sec_i = owner[pick]
             else:  # not a first-frame segment (e.g. merged with the object there): a static last-frame mask
                 tr_new = _make_track(seg_mask, recording.rgb(t_last), depth_l, K, "last-frame", rng, cfg)
                 if tr_new is not None:
@@ -428,9 +430,15 @@ def segment_recording(
                 sec_vis = visible_mask(sil, zb, depth, hm, cfg.propagate)
             om = _object_mask(obj, t, depth, heights, hm, sec_vis, K, cfg)
             if obj.colors.total and hand_colors.total:
-                vetoed = color_veto(rgb_cache[t] if t in rgb_cache else recording.rgb(t), om, obj.colors, hand_colors)
-                om &= ~vetoed
-                hm = hm | vetoed
+                rgb_t = rgb_cache[t] if t in rgb_cache else recording.rgb(t)
+                vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
+                # and the other way round: object-coloured pixels inside the (dilated) hand mask that lie on
+                # the tracked object's rendered surface belong to it (the gaps between the fingers)
+                sil, zb = render_points(obj.points_at(t), K, cfg.propagate.splat_close)
+                on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm
+                reclaim = color_veto(rgb_t, on_obj, hand_colors, obj.colors)
+                om = (om & ~vetoed) | reclaim
+                hm = (hm | vetoed) & ~reclaim
             sm = None
             if sec is not None:
                 if sec.source == "last-frame":

@@ -30,6 +30,7 @@ class TimingConfig:
     rest_frames: int = 3  # the object rests once it is this many frames below the speed threshold
     max_lead: int = 6  # frames: contact may start at most this long before the motion onset
     hand_flow: float = 1.0  # px per frame of hand motion relative to the object that means "not holding"
+    arrived_fraction: float = 0.75  # a release happens once the object moved this much of its largest displacement
     t_start_override: int | None = None  # user's t_start (wins)
     t_stop_override: int | None = None  # user's t_stop (wins)
 
@@ -87,8 +88,10 @@ def estimate_time_steps(
     contact = np.nan_to_num(d, nan=np.inf) < cfg.contact_distance
     moved = np.nan_to_num(x) > cfg.motion_threshold
     onset: int | None = None
-    for i in range(n):  # first frame from which the object stays moved for two frames (noise-robust)
-        if moved[i] and (i + 1 >= n or moved[i + 1]):
+    xs = np.nan_to_num(x)
+    for i in range(n):  # first frame from which the object stays moved and keeps moving away (not grasp jitter)
+        ahead = xs[min(i + cfg.rest_frames + 2, n - 1)]
+        if moved[i] and (i + 1 >= n or moved[i + 1]) and (ahead > 2 * xs[i] or i + 1 >= n):
             onset = i
             break
     t_start: int | None = None
@@ -107,8 +110,9 @@ def estimate_time_steps(
         v = np.abs(np.diff(np.nan_to_num(x), prepend=x[0])) if speed is None else np.nan_to_num(speed)
         end = n - 1
         slow = v < cfg.speed_threshold
+        x_top = float(np.max(xs))
         for i in range(onset + 1, n - cfg.rest_frames + 1):
-            if slow[i : i + cfg.rest_frames].all():
+            if xs[i] >= cfg.arrived_fraction * x_top and slow[i : i + cfg.rest_frames].all():
                 end = i
                 break
         # release: the first frame at/after the end of motion where the hand is no longer in contact
@@ -125,11 +129,14 @@ def estimate_time_steps(
             if before and before[-1] >= onset - 3 * cfg.max_lead:
                 t_start = min(before[-1] + 1, onset)
             step = np.abs(np.diff(np.nan_to_num(x), prepend=0.0)) if speed is None else np.nan_to_num(speed)
+            x_max = float(np.nanmax(x))
             for j in range(onset + 1, n):
                 nxt_ok = j + 1 >= n or moving[j + 1] or not np.isfinite(rel[j + 1])
                 # a release leaves the object at rest; mid-carry flow glitches do not count
                 at_rest = step[j - 1] < 2 * cfg.speed_threshold and step[j] < 2 * cfg.speed_threshold
-                if moving[j] and nxt_ok and at_rest:
+                # ... near where it ends up (not the slow start of the carry)
+                arrived = np.nan_to_num(x[j - 1]) >= cfg.arrived_fraction * x_max
+                if moving[j] and nxt_ok and at_rest and arrived:
                     t_stop = j - 1
                     break
     src = {"t_start": "auto" if t_start is not None else "none", "t_stop": "auto" if t_stop is not None else "none"}
