@@ -134,6 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 spec,
                 f"{r['median_s']:.3f}",
                 f"{r['min_s']:.3f}",
+                f"{r['cpu_s']:.3f}",
                 f"{r['warmup_s']:.2f}",
                 str(int(r["count"])),
                 error,

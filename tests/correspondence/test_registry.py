@@ -63,6 +63,9 @@ def test_timing_script_runs(capsys: pytest.CaptureFixture[str], monkeypatch: pyt
     assert main(["--methods", "dis", "raft", "--runs", "1", "--size", "160x120"]) == 0
     out = capsys.readouterr().out
     assert "| dis |" in out and "| raft | - | - | - | - | - | skipped: RAFT needs a local weight file" in out
+    row = next(line for line in out.splitlines() if line.startswith("| dis |"))
+    header = next(line for line in out.splitlines() if line.startswith("| method |"))
+    assert row.count("|") == header.count("|")
 
 
 @pytest.mark.parametrize(
