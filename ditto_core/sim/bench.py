@@ -44,7 +44,7 @@ def run_sim_benchmark(
     ``oracle``: replace the estimated warp by :func:`ditto_core.sim.evaluate.oracle_warp` (true poses) to
     measure the robot part alone; the report says so.
     """
-    from ditto_core.sim.demo import live_scene_seed, prepare_demo
+    from ditto_core.sim.demo import prepare_demo
     from ditto_core.sim.episode import run_episode
     from ditto_core.sim.evaluate import judge_warp
     from ditto_core.sim.live import render_live_scene
@@ -77,7 +77,7 @@ def run_sim_benchmark(
             continue
         for k in range(first_seed, first_seed + episodes):
             t0 = time.perf_counter()
-            live = render_live_scene(task, live_scene_seed(k), resolution=resolution)
+            live = render_live_scene(task, k, resolution=resolution)
             ep_dir = out / task / f"ep_{k:03d}"
             if oracle:
                 from ditto_core.sim.evaluate import oracle_warp

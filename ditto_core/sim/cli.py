@@ -65,7 +65,9 @@ def _run(args: argparse.Namespace) -> int:
         from ditto_core.scenes import sample_scene
 
         task = check_task(args.task)
-        spec = sample_scene(task, live_scene_seed(args.seed))
+        from dataclasses import replace
+
+        spec = replace(sample_scene(task, live_scene_seed(args.seed)), seed=args.seed)
     out: Path = args.output
     traj, demo = _load_demo(args, task, res)
     live = live_from_spec(spec, resolution=res, camera=args.camera)

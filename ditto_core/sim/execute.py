@@ -42,7 +42,7 @@ class ExecutionResult:
     finger_gap: float = float("nan")
     max_tracking_error: float = 0.0
     sim_time: float = 0.0
-    wall_time_physics: float = 0.0
+    wall_time_physics: float = 0.0  # CPU seconds spent in mj_step
     wall_time_render: float = 0.0
     frames: list[np.ndarray] = field(default_factory=list)
     grasp_contacts: list[str] = field(default_factory=list)
@@ -83,9 +83,9 @@ class _Sim:
             self.d.ctrl[self.arm_act] = q_cmd + ff  # type: ignore[attr-defined]
         if grip is not None:
             self.d.ctrl[self.grip_act] = grip  # type: ignore[attr-defined]
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time: fair on a shared machine
         self.mj.mj_step(self.m, self.d)
-        self.t_phys += time.perf_counter() - t0
+        self.t_phys += time.process_time() - t0
         if q_cmd is not None:
             self.q_target = np.array(q_cmd)
             self.max_err = max(self.max_err, float(np.abs(self.q() - q_cmd).max()))

@@ -95,6 +95,16 @@ def render_live_scene(
     scene_file: str | Path | None = None,
     camera: CameraMode = "static",
 ) -> LiveScene:
-    """The live scene of ``task`` drawn from ``seed`` (or read from ``scene_file``: scene.json / YAML)."""
-    spec = load_scene_file(scene_file) if scene_file is not None else sample_scene(task, seed)
+    """The live scene number ``seed`` of ``task`` (or read from ``scene_file``: scene.json / YAML).
+
+    Live scene ``seed`` is ``sample_scene(task, live_scene_seed(seed))``: never one of the benchmark's
+    demonstration scenes, so a run always imitates the demo in a different scene.
+    """
+    from ditto_core.sim.demo import live_scene_seed
+
+    spec = load_scene_file(scene_file) if scene_file is not None else sample_scene(task, live_scene_seed(seed))
+    if scene_file is None:
+        from dataclasses import replace
+
+        spec = replace(spec, seed=int(seed))
     return live_from_spec(spec, resolution=resolution, camera=camera)

@@ -148,7 +148,7 @@ def run_on_robot(
 
     # 1-2. perception and grasps (live observation only)
     report(0.02, "object mask")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rec = scene.recording
     K = rec.intrinsics
     depth = rec.depth(0)
@@ -168,12 +168,13 @@ def run_on_robot(
         timings["grasp"] = time.perf_counter() - t0
         return finish(PhaseOutcome(ok=False, reason=str(exc)), na, na, None, None)
     timings["grasp"] = time.perf_counter() - t0
+    timings["grasp_cpu"] = time.process_time() - c0
     metrics["grasp_candidates"] = float(len(grasps))
     metrics["object_points"] = float(len(obj_b))
 
     # 3. reachability + motion plan
     report(0.12, "IK and motion plan")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     T_bo = np.einsum("ij,tjk->tik", T_bc, warped.poses())
     try:
         plan = plan_motion(
@@ -189,6 +190,7 @@ def run_on_robot(
         timings["plan"] = time.perf_counter() - t0
         return finish(PhaseOutcome(ok=False, reason=str(exc)), na, na, None, None)
     timings["plan"] = time.perf_counter() - t0
+    timings["plan_cpu"] = time.process_time() - c0
     metrics["grasps_tried"] = float(plan.tried)
     metrics["grasp_rank"] = float(plan.grasp_index)
     if hand_b is not None:
@@ -226,7 +228,7 @@ def run_on_robot(
             renderer.close()
     timings["simulate"] = time.perf_counter() - t0
     metrics["sim_time_s"] = res.sim_time
-    metrics["physics_wall_s"] = res.wall_time_physics
+    metrics["physics_cpu_s"] = res.wall_time_physics
     metrics["render_wall_s"] = res.wall_time_render
     metrics["real_time_factor"] = res.sim_time / max(res.wall_time_physics, 1e-9)
     metrics["max_tracking_error_rad"] = res.max_tracking_error
