@@ -46,3 +46,12 @@ def test_live_observation_is_rgbd_without_masks() -> None:
     assert np.allclose(live.sim.q_start, Q_OBSERVE)
     # the camera extrinsics are consistent: T_base_cam = T_base_world @ T_world_cam
     assert np.allclose(live.T_base_cam, np.linalg.inv(live.sim.T_world_base) @ live.T_world_cam)
+
+
+def test_robot_mounted_camera_sees_the_table() -> None:
+    live = live_from_spec(sample_scene("coke_tray", 2), resolution=(160, 120), camera="robot")
+    assert live.sim.camera.name == "live"
+    d = live.recording.depth(0)
+    assert np.isfinite(d).mean() > 0.9
+    # the camera rides on the base: its pose in the base frame does not depend on where the base parks
+    assert np.allclose(live.T_base_cam, np.linalg.inv(live.sim.T_world_base) @ live.T_world_cam)
