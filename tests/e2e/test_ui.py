@@ -445,3 +445,6 @@ def test_with_an_api_token_the_page_asks_for_it_and_then_works(
             " let s = 0; for (let i = 0; i < d.length; i += 4) s += d[i]; return s / (d.length / 4); }",
         )
         assert drawn > 10, "the large view stayed black"
+        # Leave the page before this server stops (the page fixture outlives it).
+        page.screenshot(path=str(ARTIFACTS / "token-demo-page.png"))
+        page.goto("about:blank")
