@@ -432,6 +432,8 @@ def test_with_an_api_token_the_page_asks_for_it_and_then_works(
         page.once("dialog", lambda d: d.accept(token))
         page.click("#token-button")
         page.wait_for_function("() => document.getElementById('error-banner').hidden")
+        page.locator("#viewer-link").wait_for()  # GET /viewer needs the token too
+        assert page.get_attribute("#viewer-link", "href") == server.viewer_url
         # Upload with the token (XHR sends the header), then the demo page loads its images as blobs.
         page.set_input_files("[data-testid=demo-upload]", str(demo_zip))
         row = page.locator("[data-testid=demo-row]", has_text=demo_zip.stem)

@@ -44,6 +44,7 @@ document.getElementById("token-button").addEventListener("click", () => {
   if (t !== null) {
     setToken(t.trim());
     route();
+    setupViewerLink();
   }
 });
 document.querySelector("#error-banner .close").addEventListener("click", clearError);
