@@ -1,7 +1,9 @@
 """The embedded job backend: a few worker processes on this machine, fed from the ``jobs`` table.
 
-Workers are started lazily (first submitted job) with the ``spawn`` method (the API process has
-threads; forking it is unsafe). Each worker takes job ids from a queue and, when idle, also scans
+Workers are started lazily (first submitted job) with the ``forkserver`` method: the API process has
+threads, so forking it is unsafe, but a single-threaded fork server that has imported the job code once
+starts each worker in milliseconds instead of re-importing everything (``spawn``, the fallback).
+Each worker takes job ids from a queue and, when idle, also scans
 the table for queued jobs, so nothing depends on the queue surviving. A supervisor thread in the
 API process respawns dead workers, fails (or cancels) the job a dead worker was running -- a job is
 never left "running" -- and kills a worker whose job ignores cancellation for ``cancel_grace_s``.
@@ -73,7 +75,11 @@ class PoolBackend:
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
-        self._mp = mp.get_context("spawn")
+        if "forkserver" in mp.get_all_start_methods():
+            self._mp = mp.get_context("forkserver")
+            self._mp.set_forkserver_preload(["server.services.tasks"])
+        else:  # pragma: no cover - platforms without fork
+            self._mp = mp.get_context("spawn")
         self._queue: Any = None
         self._procs: list[BaseProcess] = []
         self._lock = threading.Lock()
