@@ -7,7 +7,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     MUJOCO_GL=egl \
     PYOPENGL_PLATFORM=egl \
-    DITTO_DATA_DIR=/data
+    DITTO_DATA_DIR=/data \
+    DITTO_WEBUI_DIR=/app/webui
 
 # Headless EGL rendering for MuJoCo, OpenMP for torch/open3d, ffmpeg for run videos.
 RUN apt-get update \

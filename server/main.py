@@ -133,6 +133,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.health_router)
     app.include_router(health.health_router, prefix=API_PREFIX)
     app.include_router(api)
-    if WEBUI_DIR.is_dir():
-        app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")
+    webui = settings.webui_dir or WEBUI_DIR
+    if webui.is_dir():
+        app.mount("/", StaticFiles(directory=webui, html=True), name="webui")
+    else:
+        log.warning("no web UI at %s (set DITTO_WEBUI_DIR); serving the API only", webui)
     return app

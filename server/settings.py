@@ -55,6 +55,7 @@ class Settings(BaseSettings):
     # Extras
     sample_demo: bool = Field(default=True, description="render and import the sample demonstration on first start")
     sample_resolution: tuple[int, int] = Field(default=(320, 240), description="(width, height) of the sample")
+    webui_dir: Path | None = Field(default=None, description="static web UI; default: webui/ next to the packages")
     viewer: bool = True
     viewer_port: int = 8081
     blob_fsync: bool = True

@@ -75,6 +75,7 @@ class PoolBackend:
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
+        self._mp: Any
         if "forkserver" in mp.get_all_start_methods():
             self._mp = mp.get_context("forkserver")
             self._mp.set_forkserver_preload(["server.services.tasks"])

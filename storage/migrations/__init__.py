@@ -1,0 +1,1 @@
+"""Alembic migrations of the DITTO Studio database (applied by ``storage.db.migrate``)."""
