@@ -18,7 +18,7 @@ def register(subparsers: Any) -> None:
         "segment",
         help="segment hand, object and secondary object of a demonstration; write masks/ and time_steps.yaml",
         description=(
-            "Segment a demonstration (frame 0 hand-free) and write masks/{object,secondary,hand}/%%05d.png and "
+            "Segment a demonstration (frame 0 hand-free) and write masks/{object,secondary,hand}/%05d.png and "
             "time_steps.yaml. Imported or user-edited masks and timing are kept unless --force."
         ),
     )
