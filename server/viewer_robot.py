@@ -45,10 +45,12 @@ def simulated_base_in_camera(task: str, seed: int, resolution: tuple[int, int]) 
     camera frame, from the scene description alone (no rendering). None when the simulator is missing."""
     try:
         from ditto_core.scenes import sample_scene
+        from ditto_core.sim.demo import live_scene_seed  # live scene n is sample_scene(task, live_scene_seed(n))
         from ditto_core.sim.live import Q_OBSERVE
         from ditto_core.sim.scene import build_sim_scene
 
-        sim = build_sim_scene(sample_scene(task, seed), camera="static", resolution=resolution, q_start=Q_OBSERVE)
+        spec = sample_scene(task, live_scene_seed(seed))
+        sim = build_sim_scene(spec, camera="static", resolution=resolution, q_start=Q_OBSERVE)
         T_base_cam = np.linalg.inv(sim.T_world_base) @ sim.camera.T_world_cam()
     except Exception:  # the sim package or the task is not available: no robot in the viewer
         return None

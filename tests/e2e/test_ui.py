@@ -21,8 +21,8 @@ import pytest
 
 from .conftest import ARTIFACTS, TASK, ConsoleLog, LiveServer
 
-# The simulated live scene: sample_scene(TASK, LIVE_SEED), far from the seeds of the benchmark's demos.
-LIVE_SEED = 500_001
+# The simulated live scene number (render_live_scene keeps live scenes apart from the demos' scenes).
+LIVE_SEED = 1
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
