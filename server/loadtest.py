@@ -19,6 +19,7 @@ import http.client
 import json
 import os
 import random
+import resource
 import socket
 import statistics
 import subprocess
@@ -47,6 +48,12 @@ def _rss_kb(pid: int, key: str = "VmRSS") -> int:
         if line.startswith(key + ":"):
             return int(line.split()[1])
     return 0
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _percentiles(xs: list[float]) -> dict[str, float]:
@@ -222,50 +229,65 @@ def measure_extraction(base: str, work: Path, *, repeats: int = 3) -> dict[str, 
         raise RuntimeError(f"upload of the synthetic episode failed: {r.status_code} {r.text}")
     demo = r.json()
 
-    def via_api() -> float:
+    workers: dict[int, float] = {}  # worker pid -> its CPU seconds so far (a worker runs one job at a time)
+
+    def via_api() -> tuple[float, float]:
+        before = {pid: _cpu_s(pid) for pid in workers}
         t0 = time.perf_counter()
         job = httpx.post(f"{base}/api/v1/demos/{demo['id']}/extract", json={}, timeout=30).json()
         while job["status"] not in ("succeeded", "failed", "cancelled"):
             time.sleep(0.02)
             job = httpx.get(f"{base}/api/v1/jobs/{job['id']}", timeout=30).json()
+        wall = time.perf_counter() - t0
         if job["status"] != "succeeded":
             raise RuntimeError(f"extract job {job['status']}: {job['error']}")
-        return time.perf_counter() - t0
+        pid = int(job["worker"].rsplit(":", 1)[1])
+        now = _cpu_s(pid)
+        cpu = now - before.get(pid, 0.0)
+        workers[pid] = now
+        return wall, cpu
 
-    def via_cli() -> float:
+    def via_cli() -> tuple[float, float]:
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(
             [sys.executable, "-m", "ditto_core.cli", "extract", str(npz), "-o", str(work / "traj.json"), "-q"],
             check=True,
             capture_output=True,
         )
-        return time.perf_counter() - t0
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return wall, r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
 
-    def in_process() -> float:
+    def in_process() -> tuple[float, float]:
         rec = load_recording(npz)
+        r0 = resource.getrusage(resource.RUSAGE_SELF)
         t0 = time.perf_counter()
         extract_trajectory(rec)
-        return time.perf_counter() - t0
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_SELF)
+        return wall, r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
 
-    api_cold = via_api()  # includes the worker's first imports
-    # Interleaved, so that the (shared, noisy) machine load hits all three alike.
-    api_warm, cli, core = [], [], []
+    api_cold = via_api()[0]  # includes the worker's first imports
+    # Interleaved, so that the (shared, noisy) machine load hits all three alike. CPU seconds are the
+    # load-independent cost: a starved process waits longer but does not compute more.
+    runs: dict[str, list[tuple[float, float]]] = {"api": [], "cli": [], "core": []}
     for _ in range(repeats):
-        api_warm.append(via_api())
-        cli.append(via_cli())
-        core.append(in_process())
-    warm, cli_med, core_med = statistics.median(api_warm), statistics.median(cli), statistics.median(core)
+        runs["api"].append(via_api())
+        runs["cli"].append(via_cli())
+        runs["core"].append(in_process())
+    wall = {k: statistics.median(w for w, _ in v) for k, v in runs.items()}
+    cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items()}
     return {
         "episode": "ditto_core.synthetic 640x480, 40 frames, 11 sampled",
-        "api_cold_s": api_cold,
-        "api_warm_median_s": warm,
-        "cli_median_s": cli_med,
-        "core_in_process_median_s": core_med,
-        "api_vs_cli": warm / cli_med - 1.0,
-        "api_vs_core": warm / core_med - 1.0,
-        "api_warm_s": api_warm,
-        "cli_s": cli,
-        "core_s": core,
+        "api_cold_wall_s": api_cold,
+        "wall_median_s": wall,
+        "cpu_median_s": cpu,
+        "api_vs_cli_wall": wall["api"] / wall["cli"] - 1.0,
+        "api_vs_core_wall": wall["api"] / wall["core"] - 1.0,
+        "api_vs_cli_cpu": cpu["api"] / cpu["cli"] - 1.0,
+        "api_vs_core_cpu": cpu["api"] / cpu["core"] - 1.0,
+        "runs": runs,
     }
 
 
@@ -276,22 +298,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300, help="frames of the uploaded 640x480 demonstration")
     ap.add_argument("--time-limit", type=float, default=120.0, help="seconds for the latency phase at most")
     ap.add_argument("--skip-extract", action="store_true")
+    ap.add_argument("--only-extract", action="store_true", help="skip the upload and latency phases")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     args = ap.parse_args(argv)
 
     work = Path(tempfile.mkdtemp(prefix="ditto-loadtest-"))
     archive = work / "episode.zip"
-    size = make_generic_zip(archive, frames=args.frames)
-    print(f"[loadtest] {args.frames}-frame 640x480 archive: {size / 1e6:.1f} MB", flush=True)
+    if not args.only_extract:
+        size = make_generic_zip(archive, frames=args.frames)
+        print(f"[loadtest] {args.frames}-frame 640x480 archive: {size / 1e6:.1f} MB", flush=True)
     srv = _Server(work / "data", _free_port())
     results: dict[str, Any] = {"machine": {"cpus": os.cpu_count(), "loadavg_start": os.getloadavg()}}
     try:
-        results["upload"] = up = measure_upload(srv, archive)
-        print(f"[loadtest] upload: {json.dumps(up)}", flush=True)
-        results["latency"] = lat = measure_latency(
-            srv.base, up["demo_id"], up["frames"], clients=args.clients, requests=args.requests, limit_s=args.time_limit
-        )
-        print(f"[loadtest] latency: {json.dumps(lat)}", flush=True)
+        if not args.only_extract:
+            results["upload"] = up = measure_upload(srv, archive)
+            print(f"[loadtest] upload: {json.dumps(up)}", flush=True)
+            n, limit = up["frames"], args.time_limit
+            results["latency"] = lat = measure_latency(
+                srv.base, up["demo_id"], n, clients=args.clients, requests=args.requests, limit_s=limit
+            )
+            print(f"[loadtest] latency: {json.dumps(lat)}", flush=True)
         if not args.skip_extract:
             results["extraction"] = ex = measure_extraction(srv.base, work)
             print(f"[loadtest] extraction: {json.dumps(ex)}", flush=True)
