@@ -64,6 +64,8 @@ class SegmentConfig:
     secondary_max_distance: float = 0.05  # m: no secondary object when every segment is farther ...
     secondary_max_distance_known: float = 0.2  # m: ... except objects already there in frame 0 (a bowl poured into)
     bottom_height: float = 0.003  # m: first-frame masks grow down to this height above the table
+    max_coast: int = 2  # frames a lost fast object keeps its last velocity
+    coast_min_speed: float = 0.01  # m per frame: only objects moving this fast coast
     carry_min_inliers: int = 150  # fewer object inliers while held: take the motion of the holding hand
     carry_occlusion: float = 0.4  # "held": the hand covers this fraction of the rendered object and touches it
     seed: int = 0
@@ -135,6 +137,7 @@ class _Track:
     colors: ColorModel = field(default_factory=ColorModel)
     sil: np.ndarray | None = None  # last rendered silhouette
     carried: list[int] = field(default_factory=list)  # frames whose motion came from the holding hand
+    coasting: int = 0  # consecutive frames moved at constant velocity (flow lost)
 
     def points_at(self, t: int, which: str = "model") -> np.ndarray:
         T = self.poses[t]
@@ -305,7 +308,17 @@ def segment_recording(
                         step = carry
                         tr.carried.append(t)
                 tr.hand_motion.append(_hand_motion(fl[0], prev_hand, tr.vis, prev_depth, step.T, K, rng))
-                T = step.T @ tr.poses[-1] if step.ok else tr.poses[-1]
+                if step.ok:
+                    T = step.T @ tr.poses[-1]
+                    tr.coasting = 0
+                else:
+                    T = tr.poses[-1]
+                    if len(tr.poses) >= 2 and tr.coasting < cfg.max_coast:
+                        # flow lost a fast-moving object (several cm per frame): keep its last velocity
+                        last = tr.poses[-1] @ np.linalg.inv(tr.poses[-2])
+                        if np.linalg.norm(last[:3, 3]) > cfg.coast_min_speed:
+                            T = last @ tr.poses[-1]
+                            tr.coasting += 1
                 tr.poses.append(T)
                 tr.inliers.append(step.inliers)
                 sil, zb = render_points(tr.points_at(t), K, cfg.propagate.splat_close)
