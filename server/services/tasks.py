@@ -116,7 +116,14 @@ def sample_demo_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any],
         progress(0.0, f"rendering the sample demonstration ({task})")
         resolution = tuple(int(v) for v in params.get("resolution", (320, 240)))
         path = make_episode(
-            work, task, seed=int(params.get("seed", 0)), resolution=resolution, progress=progress.sub(0.0, 0.6)
+            work,
+            task,
+            seed=int(params.get("seed", 0)),
+            resolution=resolution,
+            progress=progress.sub(0.0, 0.6),
+            # The renderer's masks come along as "imported" masks, so Extract works on the first click;
+            # the user can still re-run segmentation or edit them.
+            write_masks=True,
         )
         rec = load_recording(path)
         demo_id = import_recording(
