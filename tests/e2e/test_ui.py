@@ -2,8 +2,9 @@
 warp onto a simulated live scene, run on the simulated Panda, and a refused upload.
 
 The tests run in file order and share one server (``live_server.state`` carries the ids). A flow whose
-server-side job fails (a pipeline error, shown in the page's error banner) is skipped with that
-message; anything else that goes wrong in the page fails the test.
+server-side job fails (a pipeline error, shown in the page's error banner) fails with that message,
+as does anything else that goes wrong in the page; a flow that needs an earlier flow's result is
+skipped only when that earlier test already failed.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ def banner(page: Page) -> str:
 
 
 def wait_for_job_result(page: Page, ok_selector: str, bar_testid: str, *, timeout_s: float, what: str) -> None:
-    """Wait until ``ok_selector`` appears or the error banner opens; skip when the server's job failed."""
+    """Wait until ``ok_selector`` appears or the error banner opens; fail with the page's message otherwise."""
     page.wait_for_function(
         "sel => document.querySelector(sel) || !document.getElementById('error-banner').hidden",
         arg=ok_selector,
@@ -74,7 +75,7 @@ def wait_for_job_result(page: Page, ok_selector: str, bar_testid: str, *, timeou
     msg = banner(page)
     status = page.locator(f"[data-testid={bar_testid}]").get_attribute("data-status")
     if status == "failed":
-        pytest.skip(f"{what}: the server's job failed (shown in the page): {msg}")
+        pytest.fail(f"{what}: the server's job failed (shown in the page): {msg}")
     pytest.fail(f"{what}: the page showed an error: {msg}")
 
 
@@ -404,7 +405,7 @@ def test_point_prompt_on_the_large_view_resegments_that_frame(page: Page, live_s
     )
     status = page.locator("[data-testid=segment-progress]").get_attribute("data-status")
     if status == "failed":
-        pytest.skip(f"segment: the server's job failed (shown in the page): {banner(page)}")
+        pytest.fail(f"segment: the server's job failed (shown in the page): {banner(page)}")
     assert status == "succeeded", banner(page)
     frames = api_get(live_server, f"demos/{demo}/frames")
     sources = {m["kind"]: m["source"] for m in frames[frame]["masks"]}
