@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import cv2
 import numpy as np
 import pytest
@@ -56,7 +58,7 @@ def test_object_prompt_overrides_the_automatic_choice(synth_demo) -> None:
 
 @pytest.mark.slow
 def test_benchmark_episode_with_hand_occlusion(tmp_path) -> None:
-    make = pytest.importorskip("ditto_core.bench.make")
+    make = importlib.import_module("ditto_core.bench.make")
     from ditto_core.segment.evaluate import evaluate_episode
 
     ep = make.make_episode(tmp_path / "coke_tray", "coke_tray", resolution=(320, 240))

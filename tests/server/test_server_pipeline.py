@@ -33,7 +33,6 @@ def wait(client: TestClient, job: dict, timeout: float = 180.0) -> dict:
 
 @pytest.fixture(scope="module")
 def synthetic(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    pytest.importorskip("ditto_core.synthetic")
     from ditto_core.io import save_npz
     from ditto_core.synthetic import SyntheticConfig, make_live_scene, make_sequence
 
@@ -47,8 +46,6 @@ def synthetic(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 def test_extract_segment_warp_run_through_the_api(client: TestClient, synthetic: tuple[Path, Path]) -> None:
-    pytest.importorskip("ditto_core.trajectory")
-    pytest.importorskip("ditto_core.warp")
     from ditto_core.io import load_recording
     from ditto_core.trajectory import extract_trajectory
 
@@ -92,7 +89,6 @@ def test_extract_segment_warp_run_through_the_api(client: TestClient, synthetic:
     assert job["status"] == "failed"
     assert job["error"].startswith(f"warp result {warp['id']} is on an uploaded live observation")
 
-    pytest.importorskip("ditto_core.sim")
     r = client.post("/api/v1/live", json={"task": "coke_tray", "seed": 1, "width": 320, "height": 240})
     assert r.status_code == 202
     job = wait(client, r.json())
@@ -130,7 +126,6 @@ def test_extract_segment_warp_run_through_the_api(client: TestClient, synthetic:
 
 
 def test_sample_demo_on_first_start(tmp_path: Path) -> None:
-    pytest.importorskip("ditto_core.bench.make")
     settings = Settings(
         data_dir=tmp_path / "d", sample_demo=True, sample_resolution=(160, 120), viewer=False, workers=1
     )
