@@ -122,12 +122,19 @@ def _grasp(spec: SceneSpec, T_wo: np.ndarray, rng: np.random.Generator) -> tuple
     if task == "tennisball":
         Rh = _frame(np.array([-0.6, 0.2, -0.8]) + jitter, tocam)
         return _T(Rh, p0), HandShape(0.033, 0.033, 0.024)
-    if task in ("sponge_tray", "cleanup_box", "plug_charger"):
+    if task == "plug_charger":
+        # a small object: grasped from its right side like the can (a top grasp hides all of it from this camera)
+        ax = [R0[:, 0], R0[:, 1]]
+        k = int(np.argmax([abs(a[1]) for a in ax]))  # the body axis closest to the camera direction
+        half = (0.022, 0.03)
+        Rh = _frame(np.array([-1.0, 0.15, -0.35]) + jitter, tocam)
+        return _T(Rh, p0 + np.array([0, 0, 0.004])), HandShape(half[k], half[1 - k], 0.6 * half[k])
+    if task in ("sponge_tray", "cleanup_box"):
         # grip across the body axis that faces the camera
         ax = [R0[:, 0], R0[:, 1]]
         k = int(np.argmax([abs(a[1]) for a in ax]))
-        half = {"sponge_tray": (0.047, 0.032), "cleanup_box": (0.05, 0.038), "plug_charger": (0.022, 0.03)}[task]
-        hh = {"sponge_tray": 0.018, "cleanup_box": 0.032, "plug_charger": 0.024}[task]
+        half = {"sponge_tray": (0.047, 0.032), "cleanup_box": (0.05, 0.038)}[task]
+        hh = {"sponge_tray": 0.018, "cleanup_box": 0.032}[task]
         Rh = _frame(down + np.array([0, 0.25, 0]) + jitter, _toward_camera(ax[k]))
         return _T(Rh, p0 + np.array([0, 0, 0.004])), HandShape(half[k], hh, 0.5 * hh)
     if task == "paperroll":
