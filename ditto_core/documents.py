@@ -59,6 +59,10 @@ class StepMetrics(BaseModel):
     inlier_ratio: float
     rmse: float = Field(description="RMSE of the inliers after the refit, metres")
     weak: bool = Field(description="fewer inliers than the configured minimum: the motion is unreliable")
+    via: list[int] = Field(
+        default_factory=list,
+        description="intermediate frames the step was tracked through (empty: estimated directly)",
+    )
 
 
 class TrajDocument(BaseModel):

@@ -146,7 +146,7 @@ def test_weak_steps_are_flagged_not_replaced() -> None:
 
 def test_failed_step_raises_or_is_flagged_identity() -> None:
     seq = _small_sequence()
-    with pytest.raises(TrackingFailed, match=r"step 0 \(frames 2 -> 4\): only 0 correspondences.*mark one of these"):
+    with pytest.raises(TrackingFailed, match=r"step 0 \(frames 2 -> 4\): only 0 correspondences.*mark frame 4 bad"):
         extract_trajectory(seq.recording, ExtractConfig(frames=3), matcher=_Nothing())
     doc = extract_trajectory(seq.recording, ExtractConfig(frames=3, on_failure="identity"), matcher=_Nothing())
     assert all(s.weak and s.inliers == 0 for s in doc.steps)
