@@ -55,6 +55,10 @@ class WarpConfig:
     # Optional point-to-point ICP (open3d) of the demo object's cloud onto the live cloud near it.
     icp_refine: bool = False
     icp_max_distance: float = 0.01
+    # With an XFeat method and no explicit ``rotations`` option: match without the rotation search first and
+    # run the full search only when that gives fewer than warn_inliers inliers (most live scenes turn the
+    # object by less than ~20 deg, where one pass suffices).
+    cheap_first: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -178,6 +182,7 @@ def warp_trajectory(
     if not 0 <= live_frame < live.num_frames:
         raise InvalidRecording(f"{live.source}: live frame {live_frame} out of range 0..{live.num_frames - 1}")
     spec = method_spec(cfg.method, cfg.detect)
+    config_matcher = matcher is None
     if matcher is None:
         from ditto_core.correspondence import get_method
 
@@ -190,10 +195,28 @@ def warp_trajectory(
     warns: list[str] = []
     start = traj.start_frame
 
+    # XFeat's in-plane rotation search costs up to 8 descriptor passes per object: try the unrotated pass
+    # first and fall back to the full search only when it gives fewer than warn_inliers inliers.
+    cheap: CorrespondenceMethod | None = None
+    xfeat = spec.split("+")[0].startswith("xfeat")
+    if cfg.cheap_first and config_matcher and xfeat and "rotations" not in cfg.method_options:
+        from ditto_core.correspondence import get_method
+
+        cheap = get_method(spec, **{**dict(cfg.method_options), "rotations": 1})
+
+    def match(kind: MaskKind, seed: int) -> tuple[RigidFit, int, list[int] | None, float]:
+        assert matcher is not None
+        if cheap is not None:
+            try:
+                res = estimate_demo_to_live(cheap, demo, start, kind, live, live_frame, cfg, seed=seed)
+                if res[0].num_inliers >= cfg.warn_inliers:
+                    return res
+            except WarpFailed:
+                pass
+        return estimate_demo_to_live(matcher, demo, start, kind, live, live_frame, cfg, seed=seed)
+
     report(0.1, "matching the object")
-    fit_o, n_o, box_o, dt = estimate_demo_to_live(
-        matcher, demo, start, MaskKind.OBJECT, live, live_frame, cfg, seed=cfg.seed
-    )
+    fit_o, n_o, box_o, dt = match(MaskKind.OBJECT, cfg.seed)
     timings["object_match"] = dt
     T_lo = fit_o.T_b_a
     if fit_o.num_inliers < cfg.warn_inliers:
@@ -203,9 +226,7 @@ def warp_trajectory(
     n_s = 0
     if traj.has_secondary:
         report(0.5, "matching the secondary object")
-        fit_s, n_s, _, dt = estimate_demo_to_live(
-            matcher, demo, start, MaskKind.SECONDARY, live, live_frame, cfg, seed=cfg.seed + 1
-        )
+        fit_s, n_s, _, dt = match(MaskKind.SECONDARY, cfg.seed + 1)
         timings["secondary_match"] = dt
         if fit_s.num_inliers < cfg.warn_inliers:
             warns.append(
