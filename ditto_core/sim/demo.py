@@ -6,8 +6,9 @@ tabletop clusters, the default a user gets, not the renderer's ground-truth mask
 into the episode and extracts the TRAJ with :func:`ditto_core.trajectory.extract_trajectory`. The
 episode and its TRAJ are cached in ``work_dir`` so a benchmark renders each task's demo once.
 
-The rendered demos move fast (about 25 frames from grasp to release), so extraction samples every
-frame of that interval (at most 31) instead of the paper's 11, and tracks on the unmasked images.
+Extraction uses the core's defaults; should they fail (the rendered demos move fast, about 25 frames
+from grasp to release), a second try samples every frame of that interval (at most 31) on the
+unmasked images.
 """
 
 from __future__ import annotations
@@ -57,12 +58,11 @@ def sim_extract_config(recording: Recording) -> object:
 def _extract(rec: Recording, progress: Progress | None) -> TrajDocument:
     from ditto_core.trajectory import ExtractConfig, extract_trajectory
 
-    cfg = sim_extract_config(rec)
     try:
-        return extract_trajectory(rec, cfg, progress=progress)  # type: ignore[arg-type]
-    except TrackingFailed:
-        # a second try with the core's defaults (masked images, T = 11)
         return extract_trajectory(rec, ExtractConfig(), progress=progress)
+    except TrackingFailed:
+        # a second try sampling every frame of the grasp interval on unmasked images
+        return extract_trajectory(rec, sim_extract_config(rec), progress=progress)  # type: ignore[arg-type]
 
 
 def prepare_demo(
