@@ -1,27 +1,36 @@
-"""Every name a package exports through ``__all__`` resolves."""
+"""Every name a module exports through ``__all__`` resolves, in every package of the project."""
 
 import importlib
+import pkgutil
 
 import pytest
 
-PACKAGES = [
-    "ditto_core",
-    "ditto_core.camera",
-    "ditto_core.errors",
-    "ditto_core.recording",
-    "ditto_core.documents",
-    "ditto_core.correspondence.base",
-    "ditto_core.io",
-    "ditto_core.rigid",
-    "ditto_core.mixing",
-    "ditto_core.trajectory",
-    "ditto_core.warp",
-    "ditto_core.synthetic",
-    "ditto_core.cli_pipeline",
-]
+ROOTS = ["ditto_core", "storage", "server"]
+# alembic's env.py runs migrations on import; it is not a library module.
+EXCLUDE_PREFIXES = ("storage.migrations",)
 
 
-@pytest.mark.parametrize("name", PACKAGES)
+def _modules() -> list[str]:
+    names = []
+    for root in ROOTS:
+        pkg = importlib.import_module(root)
+        names.append(root)
+        for info in pkgutil.walk_packages(pkg.__path__, prefix=f"{root}."):
+            if not info.name.startswith(EXCLUDE_PREFIXES) and not info.name.endswith("__main__"):
+                names.append(info.name)
+    return names
+
+
+MODULES = _modules()
+
+
+def test_discovers_the_packages() -> None:
+    for expected in ("ditto_core.correspondence", "ditto_core.scenes", "ditto_core.bench", "ditto_core.segment",
+                     "ditto_core.robot", "ditto_core.sim", "storage.models", "server.main"):  # fmt: skip
+        assert expected in MODULES
+
+
+@pytest.mark.parametrize("name", MODULES)
 def test_all_names_resolve(name: str) -> None:
     mod = importlib.import_module(name)
     for attr in getattr(mod, "__all__", []):
