@@ -140,6 +140,20 @@ def estimate_demo_to_live(
     return fit, n, box, time.perf_counter() - t0
 
 
+def _unrotated(matcher: CorrespondenceMethod) -> CorrespondenceMethod | None:
+    """The same matcher without its in-plane rotation search (XFeat's ``rotations=1``), or None when it has no
+    rotation search left to skip (another method, ``rotations`` set explicitly, a ``+detect`` wrapper)."""
+    conf = getattr(matcher, "config", None)
+    if conf is None or not dataclasses.is_dataclass(conf) or isinstance(conf, type):
+        return None
+    if "rotations" not in {f.name for f in dataclasses.fields(conf)} or getattr(conf, "rotations", 0) is not None:
+        return None
+    try:
+        return type(matcher)(dataclasses.replace(conf, rotations=1))  # type: ignore[call-arg]
+    except TypeError:
+        return None
+
+
 def _match_report(fit: RigidFit, n: int) -> dict[str, float]:
     return {
         "correspondences": float(n),
@@ -182,7 +196,6 @@ def warp_trajectory(
     if not 0 <= live_frame < live.num_frames:
         raise InvalidRecording(f"{live.source}: live frame {live_frame} out of range 0..{live.num_frames - 1}")
     spec = method_spec(cfg.method, cfg.detect)
-    config_matcher = matcher is None
     if matcher is None:
         from ditto_core.correspondence import get_method
 
@@ -197,12 +210,7 @@ def warp_trajectory(
 
     # XFeat's in-plane rotation search costs up to 8 descriptor passes per object: try the unrotated pass
     # first and fall back to the full search only when it gives fewer than warn_inliers inliers.
-    cheap: CorrespondenceMethod | None = None
-    xfeat = spec.split("+")[0].startswith("xfeat")
-    if cfg.cheap_first and config_matcher and xfeat and "rotations" not in cfg.method_options:
-        from ditto_core.correspondence import get_method
-
-        cheap = get_method(spec, **{**dict(cfg.method_options), "rotations": 1})
+    cheap = _unrotated(matcher) if cfg.cheap_first else None
 
     def match(kind: MaskKind, seed: int) -> tuple[RigidFit, int, list[int] | None, float]:
         assert matcher is not None
