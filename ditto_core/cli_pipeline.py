@@ -29,7 +29,7 @@ from ditto_core.io import load_recording
 from ditto_core.io._files import atomic_write_text
 from ditto_core.mixing import MIXING_NAMES
 from ditto_core.trajectory import ExtractConfig, extract_trajectory
-from ditto_core.warp import WarpConfig, warp_trajectory
+from ditto_core.warp import WarpConfig, matcher_options, warp_trajectory
 
 __all__ = [
     "register",
@@ -200,7 +200,7 @@ def _bench(args: argparse.Namespace) -> int:
     from ditto_core.correspondence import get_method
 
     within = get_method(ecfg.method, **dict(ecfg.method_options))
-    between = get_method(wcfg.method if not wcfg.detect else wcfg.method + "+detect", **dict(wcfg.method_options))
+    between = get_method(wcfg.method if not wcfg.detect else wcfg.method + "+detect", **matcher_options(wcfg))
     for r in range(args.repeats):
         # Fresh loads each repeat: file reading and decoding count as pipeline time.
         rec = load_recording(args.episode)

@@ -27,7 +27,7 @@ from ditto_core.recording import MaskKind, Recording
 from ditto_core.rigid import RigidFit, refine_icp
 from ditto_core.trajectory import Progress, estimate_motion
 
-__all__ = ["WarpConfig", "method_spec", "estimate_demo_to_live", "warp_trajectory"]
+__all__ = ["WarpConfig", "method_spec", "matcher_options", "estimate_demo_to_live", "warp_trajectory"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +59,10 @@ class WarpConfig:
     # run the full search only when that gives fewer than warn_inliers inliers (most live scenes turn the
     # object by less than ~20 deg, where one pass suffices).
     cheap_first: bool = True
+    # torch intra-op threads for a learned matcher (XFeat, LightGlue, LoFTR) unless method_options sets
+    # num_threads; None keeps the method's default. One thread: on this 2-core machine shared with other jobs
+    # the synthetic warp took 0.64 s (median of 5) with 1 thread and 13 s with 2 (OpenMP spin-waiting).
+    num_threads: int | None = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -77,6 +81,23 @@ def method_spec(method: str, detect: bool) -> str:
     """The correspondence spec string: ``"xfeat"`` + detect -> ``"xfeat+detect"``."""
     m = method.strip().lower()
     return m if (not detect or m.endswith("+detect")) else m + "+detect"
+
+
+def matcher_options(config: WarpConfig) -> dict[str, Any]:
+    """The options the warp builds its matcher with: ``method_options`` plus ``num_threads`` where the method
+    has that option and it is not set."""
+    opts = dict(config.method_options)
+    if config.num_threads is not None and "num_threads" not in opts:
+        from ditto_core.correspondence.registry import method_options
+        from ditto_core.errors import DittoError
+
+        try:
+            names = method_options(method_spec(config.method, config.detect))
+        except DittoError:
+            names = ()
+        if "num_threads" in names:
+            opts["num_threads"] = int(config.num_threads)
+    return opts
 
 
 def estimate_demo_to_live(
@@ -200,7 +221,7 @@ def warp_trajectory(
         from ditto_core.correspondence import get_method
 
         report(0.0, f"loading {spec}")
-        matcher = get_method(spec, **dict(cfg.method_options))
+        matcher = get_method(spec, **matcher_options(cfg))
         method_name = spec
     else:
         method_name = getattr(matcher, "name", spec)
