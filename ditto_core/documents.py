@@ -182,6 +182,34 @@ class RunPhases(BaseModel):
     task: PhaseOutcome
 
 
+class JointWaypoint(BaseModel):
+    """One sample of the arm's executed joint path: ``t`` seconds (simulated time from the start of the
+    execution), ``q`` the 7 arm joint angles (rad), ``gripper`` the opening between the fingers (m)."""
+
+    model_config = ConfigDict(extra="forbid")
+    t: float
+    q: Annotated[list[float], Field(min_length=7, max_length=7)]
+    gripper: float
+
+
+class GraspCandidate(BaseModel):
+    """One ranked grasp candidate: ``T_cam_ee`` the tool centre point in the live camera frame,
+    ``distance`` to the warped hand position (m; None without a hand), ``quality`` in [0, 1],
+    ``width`` the fingers' opening (m), ``rank`` in the ranked list (0 = tried first)."""
+
+    model_config = ConfigDict(extra="forbid")
+    T_cam_ee: Matrix4
+    distance: float | None = None
+    quality: float = 0.0
+    width: float = 0.0
+    rank: int = 0
+
+    @field_validator("T_cam_ee")
+    @classmethod
+    def _ee_se3(cls, m: list[list[float]]) -> list[list[float]]:
+        return _check_se3(m)
+
+
 class RunDocument(BaseModel):
     """RUN: the outcome of executing a WARPED document on the robot (paper Sec. III-C, IV-D).
 
@@ -203,6 +231,20 @@ class RunDocument(BaseModel):
     video: str | None = None
     warnings: list[str] = Field(default_factory=list)
     timings: dict[str, float] = Field(default_factory=dict, description="seconds per stage")
+    T_cam_base: Matrix4 | None = Field(
+        default=None, description="the arm base in the live camera frame (m); None when unknown"
+    )
+    joint_trajectory: list[JointWaypoint] = Field(
+        default_factory=list, description="the executed joint path, subsampled to at most 200 samples"
+    )
+    grasp_candidates: list[GraspCandidate] = Field(
+        default_factory=list, description="the best ranked grasps (at most 20, plus the chosen one), camera frame"
+    )
+
+    @field_validator("T_cam_base")
+    @classmethod
+    def _base_se3(cls, m: list[list[float]] | None) -> list[list[float]] | None:
+        return None if m is None else _check_se3(m)
 
 
-__all__ += ["PhaseOutcome", "RunPhases", "RunDocument"]
+__all__ += ["PhaseOutcome", "RunPhases", "RunDocument", "JointWaypoint", "GraspCandidate"]

@@ -32,7 +32,7 @@ from sqlalchemy import select
 from ditto_core.camera import Intrinsics, lift_depth
 from server.services.media import decode_depth, decode_mask, decode_rgb
 from server.settings import Settings
-from server.viewer_robot import PandaModel, grasp_poses, joint_plan, poses, simulated_base_in_camera
+from server.viewer_robot import PandaModel, grasp_poses, joint_plan, plan_times, poses, simulated_base_in_camera
 from storage.blobs import BlobStore
 from storage.db import Database
 from storage.models import Demo, Frame, LiveScene, Mask, Run, Trajectory, WarpResult
@@ -142,6 +142,7 @@ class _Viewer:
         self._object_points: np.ndarray | None = None  # (N, 3) demo camera frame at frames[0]
         self._num_frames = 0
         self._plan: np.ndarray | None = None
+        self._plan_t: np.ndarray | None = None  # seconds of the plan's samples, when the run stores them
         self._T_cam_base = np.eye(4)
         self._warp_doc: dict[str, Any] = {}
         self._aimed = False
@@ -687,11 +688,23 @@ class _Viewer:
                 "/grasps/candidates",
                 lambda: scene.add_batched_axes("/grasps/candidates", wxyz, pos, axes_length=0.02, axes_radius=0.001),
             )
+            self._add(
+                "/grasps/candidate_lines",
+                lambda: scene.add_line_segments(
+                    "/grasps/candidate_lines", _gripper_lines(cands), COLORS["grasp"], thickness=0.0015
+                ),
+            )
         if chosen is not None:
             q, p = _wxyz_pos(chosen)
             self._add(
                 "/grasps/chosen",
                 lambda: scene.add_frame("/grasps/chosen", axes_length=0.08, axes_radius=0.004, wxyz=q, position=p),
+            )
+            self._add(
+                "/grasps/chosen_lines",
+                lambda: scene.add_line_segments(
+                    "/grasps/chosen_lines", _gripper_lines(chosen[None]), COLORS["chosen_grasp"], thickness=0.004
+                ),
             )
 
     def _setup_robot(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> None:
@@ -708,9 +721,12 @@ class _Viewer:
             self.g_robot_info.content = f"Panda model unavailable: {exc}"
             return
         self._plan, self._T_cam_base = plan
+        times = plan_times(run_doc)
+        self._plan_t = times if times is not None and len(times) == len(self._plan) else None
         self._slider(self.g_time, len(self._plan), 0)
         self.g_robot_info.content = (
-            f"Panda along the plan: {len(self._plan)} waypoints."
+            f"Panda along the plan: {len(self._plan)} waypoints"
+            + (f" over {self._plan_t[-1]:.1f} s of simulated time." if self._plan_t is not None else ".")
             if len(self._plan) > 1
             else "Panda in its observation pose (the run stores no joint trajectory)."
         )
@@ -720,6 +736,11 @@ class _Viewer:
         if self._plan is None or self._robot is None:
             return
         k = int(np.clip(k, 0, len(self._plan) - 1))
+        if self._plan_t is not None:
+            self.g_robot_info.content = (
+                f"Panda along the executed plan: sample {k + 1}/{len(self._plan)}, "
+                f"t = {self._plan_t[k]:.2f} s of {self._plan_t[-1]:.2f} s."
+            )
         for i, (name, mesh, T) in enumerate(self._robot.placements(self._plan[k])):
             node = f"/robot/{i}_{name}"
             Tc = self._T_cam_base @ T
@@ -729,6 +750,23 @@ class _Viewer:
                 self.nodes[node] = self.server.scene.add_mesh_trimesh(node, mesh, wxyz=q, position=p)
             else:
                 h.wxyz, h.position = q, p
+
+
+def _gripper_lines(T: np.ndarray, width: float = 0.08, depth: float = 0.05) -> np.ndarray:
+    """(N, 4, 4) tool-centre poses -> (N * 4, 2, 3) line segments of an open parallel gripper:
+    the approach stem along -z behind the tcp, the palm along y, the two fingers along +z."""
+    h = width / 2
+    local = np.array(
+        [
+            [[0, 0, -2 * depth], [0, 0, -depth]],  # stem
+            [[0, -h, -depth], [0, h, -depth]],  # palm
+            [[0, -h, -depth], [0, -h, 0]],  # finger
+            [[0, h, -depth], [0, h, 0]],  # finger
+        ],
+        dtype=np.float64,
+    )
+    seg = np.einsum("nij,skj->nski", T[:, :3, :3], local) + T[:, None, None, :3, 3]
+    return seg.reshape(-1, 2, 3).astype(np.float32)
 
 
 def _id(option: str | None) -> int | None:

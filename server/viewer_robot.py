@@ -12,7 +12,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PandaModel", "poses", "first", "grasp_poses", "joint_plan", "simulated_base_in_camera"]
+__all__ = [
+    "PandaModel",
+    "poses",
+    "first",
+    "grasp_poses",
+    "joint_plan",
+    "plan_times",
+    "simulated_base_in_camera",
+    "stored_base",
+]
 
 
 def poses(value: Any) -> np.ndarray | None:
@@ -66,6 +75,35 @@ def observation_pose() -> np.ndarray | None:
     return np.asarray(Q_OBSERVE, dtype=np.float64)
 
 
+def _candidate_poses(value: Any) -> np.ndarray | None:
+    """The RUN document's ``grasp_candidates`` (dicts with ``T_cam_ee``) or a list of 4x4 lists -> (N, 4, 4)."""
+    if isinstance(value, list) and value and all(isinstance(c, dict) for c in value):
+        value = [first(c, ("T_cam_ee", "T_cam_grasp", "pose")) for c in value]
+        if any(v is None for v in value):
+            return None
+    return poses(value)
+
+
+def stored_base(run_doc: dict[str, Any]) -> np.ndarray | None:
+    """``T_cam_base`` (4, 4) stored in the RUN document (or the inverse of a stored ``T_base_cam``)."""
+    stored = poses(first(run_doc, ("T_cam_base", "T_camera_base")))
+    if stored is None:
+        T_base_cam = poses(first(run_doc, ("T_base_cam",)))
+        stored = np.linalg.inv(T_base_cam) if T_base_cam is not None else None
+    return None if stored is None else stored[0]
+
+
+def plan_times(run_doc: dict[str, Any]) -> np.ndarray | None:
+    """Seconds of the stored joint trajectory's samples (K,), or None when it stores no times."""
+    plan = first(run_doc, ("joint_trajectory",))
+    if not isinstance(plan, list) or not plan or not all(isinstance(w, dict) and "t" in w for w in plan):
+        return None
+    try:
+        return np.asarray([float(w["t"]) for w in plan], dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+
+
 def grasp_poses(
     run_doc: dict[str, Any], T_cam_base: np.ndarray | None = None
 ) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -74,12 +112,13 @@ def grasp_poses(
     The RUN document's ``grasp.T_base_ee`` (robot base frame) is mapped with ``T_cam_base`` when given.
     """
     grasp = run_doc.get("grasp")
-    cands = poses(first(run_doc, ("grasp_candidates", "candidates")))
+    T_cam_base = stored_base(run_doc) if stored_base(run_doc) is not None else T_cam_base
+    cands = _candidate_poses(first(run_doc, ("grasp_candidates", "candidates")))
     if cands is None:
-        cands = poses(first(grasp, ("candidates", "grasp_candidates", "T_cam_candidates")))
+        cands = _candidate_poses(first(grasp, ("candidates", "grasp_candidates", "T_cam_candidates")))
     chosen = poses(first(run_doc, ("chosen_grasp", "T_cam_grasp")))
     if chosen is None:
-        chosen = poses(first(grasp, ("T_cam_grasp", "chosen", "pose")))
+        chosen = poses(first(grasp, ("T_cam_ee", "T_cam_grasp", "chosen", "pose")))
     if chosen is None and T_cam_base is not None:
         T_base_ee = poses(first(grasp, ("T_base_ee",)))
         chosen = T_cam_base @ T_base_ee if T_base_ee is not None else None
@@ -94,13 +133,18 @@ def joint_plan(run_doc: dict[str, Any], T_cam_base: np.ndarray | None = None) ->
     plan = first(run_doc, ("joint_trajectory", "q_trajectory", "plan", "joint_positions", "qs"))
     if isinstance(plan, dict):
         plan = first(plan, ("q", "positions", "joints"))
-    stored = poses(first(run_doc, ("T_cam_base", "T_camera_base")))
-    if stored is None:
-        T_base_cam = poses(first(run_doc, ("T_base_cam",)))
-        stored = np.linalg.inv(T_base_cam) if T_base_cam is not None else None
+    if isinstance(plan, list) and not plan:
+        plan = None
+    if isinstance(plan, list) and all(isinstance(w, dict) for w in plan):
+        # RUN document waypoints {t, q (7), gripper (opening, m)} -> 7 arm + 2 finger joint positions
+        try:
+            plan = [list(w["q"]) + [float(w.get("gripper", 0.08)) / 2] * 2 for w in plan]
+        except (KeyError, TypeError, ValueError):
+            return None
+    stored = stored_base(run_doc)
     if stored is None and T_cam_base is not None:
-        stored = np.asarray(T_cam_base, dtype=np.float64)[None]
-    T_cam_base = stored
+        stored = np.asarray(T_cam_base, dtype=np.float64)
+    T_cam_base = None if stored is None else stored[None]
     if plan is None and T_cam_base is not None:
         plan = observation_pose()
         plan = None if plan is None else plan[None]
@@ -116,7 +160,8 @@ def joint_plan(run_doc: dict[str, Any], T_cam_base: np.ndarray | None = None) ->
 
 
 class PandaModel:
-    """The Panda's collision meshes (STL; the Collada visuals need pycollada) placed by Pinocchio FK.
+    """The Panda's collision meshes (STL; the Collada visuals need pycollada) and the fingers' collision
+    boxes, placed by Pinocchio FK.
 
     Placements are in the robot base frame ``panda_link0``.
     """
@@ -142,6 +187,9 @@ class PandaModel:
             if path.lower().endswith((".stl", ".obj")):
                 mesh = trimesh.load(path, force="mesh")
                 mesh.visual.face_colors = (235, 235, 240, 255)
+            elif hasattr(g.geometry, "halfSide"):  # the fingers' collision boxes
+                mesh = trimesh.creation.box(extents=2.0 * np.asarray(g.geometry.halfSide, dtype=np.float64))
+                mesh.visual.face_colors = (90, 90, 100, 255)
             self.meshes.append((g.name, mesh))
 
     def placements(self, q: np.ndarray) -> list[tuple[str, Any, np.ndarray]]:

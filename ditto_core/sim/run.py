@@ -23,14 +23,23 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ditto_core.camera import lift_depth, project_points
-from ditto_core.documents import PhaseOutcome, RunDocument, RunPhases, WarpedDocument, as_nested
+from ditto_core.documents import (
+    GraspCandidate,
+    JointWaypoint,
+    PhaseOutcome,
+    RunDocument,
+    RunPhases,
+    WarpedDocument,
+    as_nested,
+)
 from ditto_core.errors import DittoError, NoReachableGrasp, SegmentationFailed
-from ditto_core.robot.grasp import FreeSpace, GraspConfig, rank_grasps, sample_antipodal_grasps
-from ditto_core.robot.panda import Q_HOME, PandaKinematics
+from ditto_core.robot.grasp import FreeSpace, Grasp, GraspConfig, rank_grasps, sample_antipodal_grasps
+from ditto_core.robot.panda import ARM_JOINTS, FINGER_JOINTS, Q_HOME, PandaKinematics
 from ditto_core.robot.plan import MotionPlan, PlanConfig, plan_motion
 from ditto_core.sim.execute import ExecConfig, execute_plan
 from ditto_core.sim.live import Q_UNFOLD, LiveScene
@@ -54,6 +63,8 @@ class RunConfig:
     video: bool = True
     video_size: tuple[int, int] = (512, 384)  # multiples of 16 (H.264 macro blocks)
     min_inliers_warn: int = 12  # fewer object inliers in the warp: a warning in the RUN document
+    max_trajectory_samples: int = 200  # joint path samples kept in the RUN document (for the viewer)
+    max_grasp_candidates: int = 20  # ranked grasps kept in the RUN document (plus the chosen one)
 
 
 @functools.lru_cache(maxsize=1)
@@ -94,6 +105,40 @@ def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ T[:3, :3].T + T[:3, 3]
 
 
+def _subsample_path(samples: list[tuple[float, np.ndarray, float]], n_max: int) -> list[JointWaypoint]:
+    """At most ``n_max`` evenly spaced samples (the first and the last kept) as RUN document waypoints."""
+    if not samples:
+        return []
+    idx = np.unique(np.linspace(0, len(samples) - 1, min(len(samples), max(n_max, 2))).round().astype(int))
+    return [
+        JointWaypoint(t=float(samples[i][0]), q=[float(x) for x in samples[i][1]], gripper=float(samples[i][2]))
+        for i in idx
+    ]
+
+
+def _candidates(
+    ranked: list[Grasp], T_cam_base: np.ndarray, hand_b: np.ndarray | None, chosen: int | None, n_max: int
+) -> list[GraspCandidate]:
+    """The first ``n_max`` ranked grasps (and the chosen one when ranked later), live camera frame."""
+    keep = list(range(min(n_max, len(ranked))))
+    if chosen is not None and chosen >= len(keep) and chosen < len(ranked):
+        keep.append(chosen)
+    out = []
+    for i in keep:
+        g = ranked[i]
+        T = np.asarray(g.T_frame_tcp, dtype=np.float64)
+        out.append(
+            GraspCandidate(
+                T_cam_ee=as_nested(T_cam_base @ T),
+                distance=None if hand_b is None else float(np.linalg.norm(T[:3, 3] - hand_b)),
+                quality=float(g.quality),
+                width=float(g.width),
+                rank=i,
+            )
+        )
+    return out
+
+
 def run_on_robot(
     warped: WarpedDocument,
     scene: LiveScene,
@@ -123,9 +168,16 @@ def run_on_robot(
     if inl is not None and inl < cfg.min_inliers_warn:
         warnings.append(f"the warp rests on only {inl:.0f} object inliers")
 
+    T_cb = np.linalg.inv(scene.T_base_cam)
+    T_cb[3] = [0.0, 0.0, 0.0, 1.0]
+    ranked: list[Grasp] = []
+    hand_b: np.ndarray | None = None
+    path: list[tuple[float, np.ndarray, float]] = []  # (sim time, arm q, finger opening) at the video rate
+
     def finish(
         grasp: PhaseOutcome, motion: PhaseOutcome, task: PhaseOutcome, plan: MotionPlan | None, video: str | None
     ) -> RunDocument:
+        chosen = None if plan is None else plan.grasp_index
         doc = RunDocument(
             task=scene.task,
             seed=scene.seed,
@@ -136,12 +188,16 @@ def run_on_robot(
             if plan is None
             else {
                 "T_base_ee": as_nested(plan.grasp_T_base_ee),
+                "T_cam_ee": as_nested(T_cb @ plan.grasp_T_base_ee),
                 "width": plan.grasp_width,
                 "rank": float(plan.grasp_index),
             },
             video=video,
             warnings=warnings,
             timings=timings,
+            T_cam_base=as_nested(T_cb),
+            joint_trajectory=_subsample_path(path, cfg.max_trajectory_samples),
+            grasp_candidates=_candidates(ranked, T_cb, hand_b, chosen, cfg.max_grasp_candidates),
         )
         (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
         return doc
@@ -206,7 +262,13 @@ def run_on_robot(
     frames: list[np.ndarray] = []
     renderer = Renderer(model, *cfg.video_size) if cfg.video else None
 
+    m_: Any = model
+    d_: Any = data
+    arm_adr = [m_.jnt_qposadr[mujoco.mj_name2id(m_, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in ARM_JOINTS]
+    fin_adr = [m_.jnt_qposadr[mujoco.mj_name2id(m_, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in FINGER_JOINTS]
+
     def on_frame() -> None:
+        path.append((float(d_.time), np.array(d_.qpos[arm_adr]), float(np.sum(d_.qpos[fin_adr]))))
         monitor.update(model, data)
         if renderer is not None:
             frames.append(renderer.rgb(data, VIEWER_CAMERA))

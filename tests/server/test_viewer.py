@@ -243,3 +243,68 @@ def test_viewer_shows_grasps_and_the_panda_along_a_stored_plan(stored: tuple[Set
         np.testing.assert_allclose(p0, T_cam_base[:3, 3] + [0.307, 0.0, 0.590], atol=0.02)
     finally:
         handle.stop()
+
+
+def test_viewer_builds_the_robot_scene_from_a_run_document(stored: tuple[Settings, dict[str, int]]) -> None:
+    """A RunDocument as ``run_on_robot`` writes it: T_cam_base, timed joint waypoints with the gripper
+    opening, ranked grasp candidates (dicts) and the chosen grasp in the camera frame."""
+    from ditto_core.documents import RunDocument
+    from storage.models import Run
+
+    settings, ids = stored
+    q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    q1 = np.array([0.5, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785])
+    s = np.linspace(0.0, 1.0, 30)
+    T_cam_base = np.eye(4)
+    T_cam_base[:3, :3] = _rot_z(0.4)
+    T_cam_base[:3, 3] = [0.1, 0.3, 1.0]
+    grasps = []
+    for i in range(5):
+        g = np.eye(4)
+        g[:3, :3] = _rot_z(0.2 * i)
+        g[:3, 3] = [0.01 * i, 0.0, 0.6]
+        grasps.append(g)
+    run = RunDocument(
+        success=True,
+        phases={p: {"ok": True} for p in ("warp", "grasp", "motion", "task")},
+        grasp={"T_base_ee": as_nested(np.linalg.inv(T_cam_base) @ grasps[2]), "width": 0.05, "rank": 2.0},
+        T_cam_base=as_nested(T_cam_base),
+        joint_trajectory=[
+            {"t": 0.08 * k, "q": list((1 - a) * q0 + a * q1), "gripper": 0.08 if a < 0.5 else 0.03}
+            for k, a in enumerate(s)
+        ],
+        grasp_candidates=[{"T_cam_ee": as_nested(g), "distance": 0.01 * i, "rank": i} for i, g in enumerate(grasps)],
+    )
+    doc = run.model_dump(mode="json")
+    assert RunDocument.model_validate({k: v for k, v in doc.items() if k not in ("T_cam_base", "joint_trajectory")})
+    db = Database(settings.resolved_database_url)
+    with db.write() as sess:
+        sess.add(Run(warp_id=ids["warp"], success=True, phases=doc["phases"], metrics={}, document=doc))
+    db.dispose()
+    handle = start_viewer(settings=settings, host="127.0.0.1", port=_free_port())
+    try:
+        handle.show_warp(ids["warp"])
+        v = handle._viewer  # type: ignore[union-attr]
+        assert v.g_time.max == len(s) - 1 and not v.g_time.disabled  # the time slider spans the path
+        for name in ("/grasps/candidates", "/grasps/candidate_lines", "/grasps/chosen", "/grasps/chosen_lines"):
+            assert name in handle.nodes, f"missing scene node {name}: {sorted(handle.nodes)}"
+        assert len(handle.nodes["/grasps/candidates"].batched_positions) == 5
+        assert len(handle.nodes["/grasps/candidate_lines"].points) == 5 * 4
+        # The chosen grasp is drawn at the stored base applied to T_base_ee (the run's own T_cam_base).
+        np.testing.assert_allclose(handle.nodes["/grasps/chosen"].position, grasps[2][:3, 3], atol=1e-6)
+        robot = sorted(n for n in handle.nodes if n.startswith("/robot/"))
+        assert len(robot) >= 10, robot  # links, hand and both fingers
+        hand = next(n for n in robot if "hand" in n)
+        finger = next(n for n in robot if "leftfinger" in n)
+        p0 = np.array(handle.nodes[hand].position)
+        # At q0 the hand link is ~0.31 m in front of the base (+x) and ~0.59 m above it (+z), in the base frame.
+        np.testing.assert_allclose(p0, (T_cam_base @ [0.307, 0.0, 0.590, 1.0])[:3], atol=0.02)
+        f0 = np.array(handle.nodes[finger].position) - p0
+        handle.set_plan_time(len(s) - 1)
+        p1 = np.array(handle.nodes[hand].position)
+        f1 = np.array(handle.nodes[finger].position) - p1
+        assert np.linalg.norm(p1 - p0) > 0.05  # the hand moves along the plan
+        assert abs(np.linalg.norm(f0) - np.linalg.norm(f1)) > 0.005  # the fingers close (0.08 m -> 0.03 m)
+        assert "t = 2.32 s" in v.g_robot_info.content
+    finally:
+        handle.stop()
