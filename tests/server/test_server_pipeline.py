@@ -139,7 +139,7 @@ def test_sample_demo_on_first_start(tmp_path: Path) -> None:
             "sample: coke_tray",
             "coke_tray",
             True,
-            "ditto",
+            "ours",  # the renderer's masks come along in our masks/ layout
         )
         assert demo["intrinsics"]["width"] == 160 and demo["num_frames"] > 11
     with TestClient(create_app(settings)) as client:  # not made again
