@@ -9,7 +9,6 @@ stripped). Image a is matched on a crop around ``mask_a`` and matches are kept o
 from __future__ import annotations
 
 import functools
-import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ditto_core.correspondence._common import check_inputs, in_mask, to_gray
-from ditto_core.correspondence._torch import limit_threads, load_state_dict
+from ditto_core.correspondence._torch import limit_threads, load_state_dict, resolve_weight_file
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.errors import InvalidConfig, MissingWeights
 
@@ -53,18 +52,12 @@ class LoftrConfig:
 
 
 def resolve_weights(weights: str | None) -> Path:
-    """The configured LoFTR checkpoint (option, else ``DITTO_LOFTR_WEIGHTS``).
+    """The configured LoFTR weight file (option, else ``DITTO_LOFTR_WEIGHTS``).
 
     Raises:
         MissingWeights: none is configured, or the file does not exist.
     """
-    path = weights or os.environ.get(LOFTR_WEIGHTS_ENV)
-    if not path:
-        raise MissingWeights(f"LoFTR needs a local weight file and none is configured: {_HINT}; expected {_EXPECTED}")
-    file = Path(path).expanduser()
-    if not file.is_file():
-        raise MissingWeights(f"LoFTR weight file {str(file)!r} does not exist; {_HINT}; expected {_EXPECTED}")
-    return file
+    return resolve_weight_file(weights, env=LOFTR_WEIGHTS_ENV, what="LoFTR", hint=f"{_HINT}; expected {_EXPECTED}")
 
 
 @functools.lru_cache(maxsize=2)

@@ -10,7 +10,6 @@ flow exactly as for DIS: the pixels of ``mask_a`` that pass a forward-backward c
 from __future__ import annotations
 
 import functools
-import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 
 from ditto_core.correspondence._common import check_inputs, check_positive
 from ditto_core.correspondence._flow import flow_correspondences
-from ditto_core.correspondence._torch import limit_threads, load_state_dict
+from ditto_core.correspondence._torch import limit_threads, load_state_dict, resolve_weight_file
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.errors import InvalidConfig, MissingWeights
 
@@ -72,13 +71,7 @@ def resolve_weights(weights: str | None) -> Path:
     Raises:
         MissingWeights: none is configured, or the file does not exist.
     """
-    path = weights or os.environ.get(RAFT_WEIGHTS_ENV)
-    if not path:
-        raise MissingWeights(f"RAFT needs a local weight file and none is configured: {_HINT}; expected {_EXPECTED}")
-    file = Path(path).expanduser()
-    if not file.is_file():
-        raise MissingWeights(f"RAFT weight file {str(file)!r} does not exist; {_HINT}; expected {_EXPECTED}")
-    return file
+    return resolve_weight_file(weights, env=RAFT_WEIGHTS_ENV, what="RAFT", hint=f"{_HINT}; expected {_EXPECTED}")
 
 
 @functools.lru_cache(maxsize=2)
