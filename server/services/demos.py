@@ -17,6 +17,7 @@ from ditto_core.recording import MaskKind, Recording
 from server import schemas
 from server.errors import Conflict, NotFound
 from server.services import media
+from server.services.lookup import get_or_404
 from server.services.uploads import (
     SavedUpload,
     check_zip,
@@ -305,10 +306,7 @@ def store_live(
 
 # -- reading -----------------------------------------------------------------------------------
 def get_demo(session: Session, demo_id: int) -> Demo:
-    demo = session.get(Demo, demo_id)
-    if demo is None:
-        raise NotFound(f"demo {demo_id} not found")
-    return demo
+    return get_or_404(session, Demo, demo_id, "demo")
 
 
 def demo_public(session: Session, demo: Demo) -> schemas.DemoPublic:

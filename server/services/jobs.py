@@ -10,8 +10,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import schemas
-from server.errors import Conflict, NotFound
+from server.errors import Conflict
 from server.jobs.base import JobBackend
+from server.services.lookup import get_or_404
 from storage.db import Database
 from storage.models import Job, JobKind, JobStatus, utcnow
 
@@ -49,10 +50,7 @@ def create_job(session: Session, *, backend: JobBackend, kind: JobKind, params: 
 
 
 def get_job(session: Session, job_id: int) -> Job:
-    job = session.get(Job, job_id)
-    if job is None:
-        raise NotFound(f"job {job_id} not found")
-    return job
+    return get_or_404(session, Job, job_id, "job")
 
 
 def job_public(job: Job) -> schemas.JobPublic:

@@ -10,8 +10,8 @@ from sqlalchemy.orm import Session
 
 from ditto_core.camera import Intrinsics
 from ditto_core.recording import MaskKind, Recording, TimeSteps
-from server.errors import NotFound
 from server.services import media
+from server.services.lookup import get_or_404
 from storage.blobs import BlobStore
 from storage.models import Demo, Frame, LiveScene, Mask
 
@@ -24,9 +24,7 @@ def _intrinsics(obj: Demo | LiveScene) -> Intrinsics:
 
 def demo_recording(session: Session, demo_id: int, *, blobs: BlobStore) -> Recording:
     """The demo as a lazily loading :class:`Recording` (frames decoded from blobs on access)."""
-    demo = session.get(Demo, demo_id)
-    if demo is None:
-        raise NotFound(f"demo {demo_id} not found")
+    demo = get_or_404(session, Demo, demo_id, "demo")
     frames = list(
         session.execute(
             select(Frame.id, Frame.index, Frame.rgb_sha, Frame.depth_sha).where(Frame.demo_id == demo_id)
@@ -77,9 +75,7 @@ def demo_recording(session: Session, demo_id: int, *, blobs: BlobStore) -> Recor
 
 
 def live_recording(session: Session, live_id: int, *, blobs: BlobStore) -> Recording:
-    live = session.get(LiveScene, live_id)
-    if live is None:
-        raise NotFound(f"live scene {live_id} not found")
+    live = get_or_404(session, LiveScene, live_id, "live scene")
     rgb = media.decode_rgb(blobs.read(live.rgb_sha))
     depth = media.decode_depth(blobs.read(live.depth_sha))
     return Recording.from_arrays(

@@ -6,9 +6,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import schemas
-from server.errors import NotFound
 from server.jobs.base import JobBackend
 from server.services.jobs import create_job
+from server.services.lookup import get_or_404
 from storage.models import Job, JobKind, LiveScene, Run, Trajectory, WarpResult
 
 __all__ = [
@@ -32,10 +32,7 @@ API = "/api/v1"
 
 
 def get_trajectory(session: Session, traj_id: int) -> Trajectory:
-    t = session.get(Trajectory, traj_id)
-    if t is None:
-        raise NotFound(f"trajectory {traj_id} not found")
-    return t
+    return get_or_404(session, Trajectory, traj_id, "trajectory")
 
 
 def trajectory_public(t: Trajectory) -> schemas.TrajectoryPublic:
@@ -48,10 +45,7 @@ def trajectories_of(session: Session, demo_id: int) -> list[schemas.TrajectoryPu
 
 
 def get_live(session: Session, live_id: int) -> LiveScene:
-    live = session.get(LiveScene, live_id)
-    if live is None:
-        raise NotFound(f"live scene {live_id} not found")
-    return live
+    return get_or_404(session, LiveScene, live_id, "live scene")
 
 
 def live_public(live: LiveScene) -> schemas.LivePublic:
@@ -77,10 +71,7 @@ def list_live(session: Session) -> list[schemas.LivePublic]:
 
 
 def get_warp(session: Session, warp_id: int) -> WarpResult:
-    w = session.get(WarpResult, warp_id)
-    if w is None:
-        raise NotFound(f"warp result {warp_id} not found")
-    return w
+    return get_or_404(session, WarpResult, warp_id, "warp result")
 
 
 def warp_public(w: WarpResult) -> schemas.WarpPublic:
@@ -88,10 +79,7 @@ def warp_public(w: WarpResult) -> schemas.WarpPublic:
 
 
 def get_run(session: Session, run_id: int) -> Run:
-    r = session.get(Run, run_id)
-    if r is None:
-        raise NotFound(f"run {run_id} not found")
-    return r
+    return get_or_404(session, Run, run_id, "run")
 
 
 def run_public(r: Run) -> schemas.RunPublic:
