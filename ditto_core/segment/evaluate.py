@@ -130,6 +130,14 @@ def evaluate_episode(
     out["object_iou_all"] = float(np.mean(all_obj))
     if gmask[MaskKind.SECONDARY][0] is not None:
         out["secondary_iou"] = [iou(res.masks[MaskKind.SECONDARY].get(i), gmask[MaskKind.SECONDARY][i]) for i in pick]
+    else:  # the task has no secondary object: did we say "none"?
+        out["secondary_none_correct"] = not any(m.any() for m in res.masks[MaskKind.SECONDARY].values())
+    # frames of the grasp (GT timing) where our object mask is empty: extraction has no support there
+    out["empty_object_frames"] = [
+        i
+        for i in range(gt.t_grasp, gt.t_release + 1)
+        if (m := res.masks[MaskKind.OBJECT].get(i)) is None or not m.any()
+    ]
     hand_gt = gmask[MaskKind.HAND]
     hand_ious = [iou(res.masks[MaskKind.HAND].get(i), g) for i, g in enumerate(hand_gt) if g is not None and g.any()]
     out["hand_iou"] = float(np.mean(hand_ious)) if hand_ious else None
@@ -179,12 +187,18 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     te_o = [r["traj_our_masks"]["translation_m"] for r in rows if "traj_our_masks" in r]
     re_g = [r["traj_gt_masks"]["rotation_rad"] for r in rows if "traj_gt_masks" in r]
     re_o = [r["traj_our_masks"]["rotation_rad"] for r in rows if "traj_our_masks" in r]
+    k_none = "secondary_none_correct"
     ts = [abs(r["t_start_error"]) for r in rows if r["t_start_error"] is not None]
     tp = [abs(r["t_stop_error"]) for r in rows if r["t_stop_error"] is not None]
     return {
         "episodes": len(rows),
         "object_iou_mean": float(np.mean(cat("object_iou"))) if cat("object_iou") else None,
         "secondary_iou_mean": float(np.mean(cat("secondary_iou"))) if cat("secondary_iou") else None,
+        "secondary_none_correct": f"{sum(bool(r[k_none]) for r in rows if k_none in r)}"
+        f"/{sum(k_none in r for r in rows)}",
+        "episodes_with_empty_object_in_grasp": sum(bool(r.get("empty_object_frames")) for r in rows),
+        "object_iou_tasks_ge_0.85": f"{sum(bool(r['object_iou']) and np.mean(r['object_iou']) >= 0.85 for r in rows)}"
+        f"/{len(rows)}",
         "t_start_within_2": f"{sum(e <= 2 for e in ts)}/{len(rows)}",
         "t_stop_within_2": f"{sum(e <= 2 for e in tp)}/{len(rows)}",
         "seconds_per_frame_mean": float(np.mean([r["seconds_per_frame"] for r in rows])),
@@ -241,9 +255,10 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.output) if args.output else root / "segmentation_eval.json"
     out.write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1, default=str))
     print(
-        "| task | object IoU | secondary IoU | hand IoU | t_start err | t_stop err | s/frame | traj t GT / ours (mm) |"
+        "| task | object IoU | secondary IoU / none ok | hand IoU | t_start err | t_stop err | empty obj in grasp "
+        "| s/frame wall / CPU | step err GT / ours (mm) | chained err GT / ours (mm) |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         g, o = r.get("traj_gt_masks"), r.get("traj_our_masks")
         if g is not None and o is not None:
@@ -251,9 +266,12 @@ def main(argv: list[str] | None = None) -> int:
             traj += f"{g['translation_m'] * 1000:.1f} / {o['translation_m'] * 1000:.1f}"
         else:
             traj = f"{r.get('traj_error', '-')} | -"
+        sec = _fmt(r.get("secondary_iou"))
+        if "secondary_none_correct" in r:
+            sec = "none: " + ("yes" if r["secondary_none_correct"] else "NO")
         print(
-            f"| {r['task']} | {_fmt(r['object_iou'])} | {_fmt(r.get('secondary_iou'))} | {_fmt(r['hand_iou'])} | "
-            f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | "
+            f"| {r['task']} | {_fmt(r['object_iou'])} | {sec} | {_fmt(r['hand_iou'])} | "
+            f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | {len(r['empty_object_frames'])} | "
             f"{r['seconds_per_frame']:.3f} / {r['cpu_seconds_per_frame']:.3f} | {traj} |"
         )
     print()

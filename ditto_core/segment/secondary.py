@@ -10,12 +10,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ditto_core.camera import Intrinsics, lift_depth
+from ditto_core.recording import Recording
+from ditto_core.segment.config import SegmentConfig
+from ditto_core.segment.propagate import render_points
+from ditto_core.segment.tabletop import Plane, plane_heights, segment_tabletop
+from ditto_core.segment.track import Track, make_track, object_mask
 
-__all__ = ["SecondaryChoice", "min_distance", "choose_secondary"]
+__all__ = ["SecondaryChoice", "SecondaryPick", "min_distance", "choose_secondary", "pick_secondary"]
 
 
 @dataclass(frozen=True)
@@ -75,3 +81,76 @@ def choose_secondary(
         return SecondaryChoice(None, dists)
     best = int(np.argmin(dists))
     return SecondaryChoice(best if dists[best] <= max_distance else None, dists)
+
+
+@dataclass(frozen=True)
+class SecondaryPick:
+    """Result of :func:`pick_secondary`: ``index`` into the tracks (None: no secondary object)."""
+
+    index: int | None
+    distance: float  # m, the heuristic's minimal distance (NaN when prompted / none)
+    source: str  # auto | prompt | none
+
+
+def pick_secondary(
+    recording: Recording,
+    tracks: list[Track],
+    obj_i: int,
+    t_last: int,
+    hand: np.ndarray,
+    plane: Plane,
+    cfg: SegmentConfig,
+    rng: np.random.Generator,
+    warnings: list[str],
+) -> SecondaryPick:
+    """The secondary object at the last step ``t_last`` (appendix heuristic); may append a track.
+
+    ``hand``: (H, W) bool hand mask of frame ``t_last``. A prompted secondary wins. A segment that was
+    not a separate first-frame segment becomes a static "last-frame" track appended to ``tracks``.
+    """
+    n = recording.num_frames
+    K = recording.intrinsics
+    obj = tracks[obj_i]
+    sec_i: int | None = next((i for i, tr in enumerate(tracks) if tr.source == "prompt-secondary"), None)
+    sec_distance = float("nan")
+    secondary_source = "prompt" if sec_i is not None else "none"
+    if sec_i is None:
+        depth_l = recording.depth(t_last)
+        hand_l = hand
+        heights_l = plane_heights(depth_l, K, plane)
+        obj_l = object_mask(obj, t_last, depth_l, heights_l, hand_l, None, K, cfg)
+        excl = hand_l | cv2.dilate(obj_l.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        table_l = segment_tabletop(depth_l, K, cfg.table, plane=plane, exclude=excl)
+        obj_pts = np.concatenate([obj.points_at(t_last, "sample"), lift_depth(depth_l, K, obj_l)[0]])
+        segs_l = [sg.mask for sg in table_l.segments]
+        # which first-frame object each last-step segment is (objects present from the start are preferred)
+        sils = {
+            i: render_points(tr.points_at(t_last), K, cfg.propagate.splat_close)[0]
+            for i, tr in enumerate(tracks)
+            if i != obj_i
+        }
+        owner: list[int | None] = []
+        for m in segs_l:
+            ov = {i: float((sil & m).sum()) / max(float(m.sum()), 1.0) for i, sil in sils.items()}
+            best = max(ov, key=lambda i: ov[i]) if ov else None
+            owner.append(best if best is not None and ov[best] >= 0.3 else None)
+        choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed)
+        d = choice.distances
+        known = [j for j in range(len(segs_l)) if owner[j] is not None and d[j] <= cfg.secondary_max_distance_known]
+        other = [j for j in range(len(segs_l)) if d[j] <= cfg.secondary_max_distance]
+        pick = min(known, key=lambda j: d[j]) if known else (min(other, key=lambda j: d[j]) if other else None)
+        if pick is not None:
+            seg_mask = segs_l[pick]
+            sec_distance = float(d[pick])
+            secondary_source = "auto"
+            if owner[pick] is not None:
+                sec_i = owner[pick]
+            else:  # not a first-frame segment (e.g. merged with the object there): a static last-frame mask
+                tr_new = make_track(seg_mask, recording.rgb(t_last), depth_l, K, "last-frame", rng, cfg)
+                if tr_new is not None:
+                    tr_new.poses = [np.eye(4)] * n
+                    tr_new.ref_depth = np.where(seg_mask, depth_l, np.inf).astype(np.float32)
+                    tracks.append(tr_new)
+                    sec_i = len(tracks) - 1
+                    warnings.append("the secondary object was not a separate segment in frame 0")
+    return SecondaryPick(sec_i, sec_distance, secondary_source)

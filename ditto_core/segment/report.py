@@ -1,0 +1,60 @@
+"""What :func:`~ditto_core.segment.pipeline.segment_recording` returns: masks, timing and a report."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ditto_core.recording import MaskKind, TimeSteps
+from ditto_core.segment.hands import HandSource
+from ditto_core.segment.timing import TimingEstimate
+
+__all__ = ["FrameReport", "SegmentationReport", "SegmentationResult"]
+
+
+@dataclass(frozen=True)
+class FrameReport:
+    """What happened on one frame."""
+
+    frame: int
+    hand: HandSource  # mediapipe | fallback | none
+    hand_pixels: int
+    hand_distance: float  # m to the manipulated object, NaN without a hand
+    displacement: float  # m of the manipulated object from its first-frame pose
+    object_pixels: int
+    secondary_pixels: int
+    inliers: int  # rigid-fit inliers of the object's step into this frame (0 at frame 0 / lost)
+
+
+@dataclass(frozen=True)
+class SegmentationReport:
+    """Summary of a segmentation run (also shown in the UI)."""
+
+    frames: list[FrameReport]
+    object_source: str  # auto | prompt
+    secondary_source: str  # auto | prompt | none
+    candidates: int
+    secondary_distance: float  # m, the heuristic's minimal distance (NaN when prompted / none)
+    timing: TimingEstimate
+    plane_inlier_ratio: float
+    seconds: float
+    warnings: list[str] = field(default_factory=list)
+    # (4, 4) per frame: the tracked object's motion from frame 0 (p_t = T @ p_0, camera frame, metres)
+    object_motion: list[np.ndarray] = field(default_factory=list)
+
+    @property
+    def seconds_per_frame(self) -> float:
+        return self.seconds / max(len(self.frames), 1)
+
+    def frames_without_hand(self) -> list[int]:
+        return [f.frame for f in self.frames if f.hand is HandSource.NONE]
+
+
+@dataclass(frozen=True)
+class SegmentationResult:
+    """Masks ``{kind: {frame: (H, W) bool}}`` for every frame, the timing and a report."""
+
+    masks: dict[MaskKind, dict[int, np.ndarray]]
+    time_steps: TimeSteps
+    report: SegmentationReport

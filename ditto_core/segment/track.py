@@ -1,0 +1,353 @@
+"""Per-segment tracking state and the tracking pass over the video (paper Sec. III-A, "mask propagation").
+
+Every first-frame segment becomes a :class:`Track`: its frame-0 points are the model, moved frame by
+frame with the flow's rigid fit (:func:`~ditto_core.segment.propagate.track_step`), with the hand's
+distance, the object's displacement/speed and the hand's motion relative to it recorded per frame
+(the timing and the choice of the manipulated object read them). :func:`track_video` runs that pass
+and segments the hand in every frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ditto_core.camera import Intrinsics, lift_depth, lift_pixels, project_points, valid_depth
+from ditto_core.errors import SegmentationFailed
+from ditto_core.recording import Recording
+from ditto_core.segment.config import SegmentConfig
+from ditto_core.segment.hands import HandDetector, HandResult, HandSource
+from ditto_core.segment.propagate import (
+    ColorModel,
+    DenseFlow,
+    color_veto,
+    correspondences_3d,
+    grow_mask,
+    render_points,
+    track_step,
+    visible_mask,
+)
+from ditto_core.segment.tabletop import Plane, depth_edges, plane_heights
+
+__all__ = [
+    "Track",
+    "VideoPass",
+    "track_video",
+    "make_track",
+    "grow_to_table",
+    "subsample",
+    "hand_points",
+    "held",
+    "hand_motion_px",
+    "centre",
+    "nearest_distance",
+    "above_table",
+    "object_mask",
+    "static_mask",
+    "choose_object",
+]
+
+
+@dataclass
+class Track:
+    """One tracked first-frame segment."""
+
+    mask0: np.ndarray
+    model: np.ndarray  # (N, 3) first-frame camera points
+    sample: np.ndarray  # (S, 3) subset for distances / displacement
+    source: str = "auto"  # auto | prompt-object | prompt-secondary | last-frame
+    poses: list[np.ndarray] = field(default_factory=list)
+    inliers: list[int] = field(default_factory=list)
+    hand_distance: list[float] = field(default_factory=list)
+    hand_motion: list[float] = field(default_factory=list)  # px, hand flow not explained by the object's motion
+    speed: list[float] = field(default_factory=list)  # m, largest model-point motion into each frame
+    displacement: list[float] = field(default_factory=list)
+    vis: np.ndarray | None = None
+    ref_depth: np.ndarray | None = None  # (H, W) depth of a static (last-frame) track's pixels
+    colors: ColorModel = field(default_factory=ColorModel)
+    sil: np.ndarray | None = None  # last rendered silhouette
+    carried: list[int] = field(default_factory=list)  # frames whose motion came from the holding hand
+    coasting: int = 0  # consecutive frames moved at constant velocity (flow lost)
+
+    def points_at(self, t: int, which: str = "model") -> np.ndarray:
+        T = self.poses[t]
+        p = self.model if which == "model" else self.sample
+        return p @ T[:3, :3].T + T[:3, 3]
+
+
+def subsample(p: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    return p if p.shape[0] <= n else p[rng.choice(p.shape[0], n, replace=False)]
+
+
+def grow_to_table(mask: np.ndarray, heights: np.ndarray, depth: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """Extend a segment down to its contact with the table (the strip below ``min_height``)."""
+    with np.errstate(invalid="ignore"):
+        low = valid_depth(depth) & (heights > cfg.bottom_height)
+    return grow_mask(mask, low, depth, replace(cfg.propagate, grow_radius=8))
+
+
+def make_track(
+    mask: np.ndarray,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    K: Intrinsics,
+    source: str,
+    rng: np.random.Generator,
+    cfg: SegmentConfig,
+) -> Track | None:
+    pts, _ = lift_depth(depth, K, mask)
+    if pts.shape[0] < 10:
+        return None
+    colors = ColorModel()
+    colors.add(rgb, mask)
+    return Track(
+        colors=colors,
+        mask0=mask,
+        model=subsample(pts, cfg.propagate.model_points, rng),
+        sample=subsample(pts, 800, rng),
+        source=source,
+        poses=[np.eye(4)],
+        inliers=[0],
+        displacement=[0.0],
+        speed=[0.0],
+        vis=mask.copy(),
+        sil=mask.copy(),
+    )
+
+
+def hand_points(hand: np.ndarray, depth: np.ndarray, K: Intrinsics, rng: np.random.Generator) -> np.ndarray:
+    pts, _ = lift_depth(depth, K, hand)
+    return subsample(pts, 600, rng)
+
+
+def held(tr: Track, hand: np.ndarray, cfg: SegmentConfig) -> bool:
+    """Whether the hand touches the track (last distance) and hides a good part of it."""
+    if tr.sil is None or not hand.any() or not tr.hand_distance:
+        return False
+    d = tr.hand_distance[-1]
+    if not np.isfinite(d) or d > cfg.contact_distance:
+        return False
+    area = float(tr.sil.sum())
+    return area > 0 and float((tr.sil & hand).sum()) >= cfg.carry_occlusion * area
+
+
+def hand_motion_px(
+    flow: np.ndarray,
+    hand: np.ndarray,
+    vis: np.ndarray,
+    depth: np.ndarray,
+    M: np.ndarray,
+    K: Intrinsics,
+    rng: np.random.Generator,
+    ring: int = 31,
+) -> float:
+    """Median px of the hand's flow near an object that the object's rigid step ``M`` does not explain.
+
+    Near zero while the hand holds the object (they move as one), large once it lets go and retracts.
+    NaN when no hand pixel with depth is near the object.
+    """
+    if not hand.any() or not vis.any():
+        return float("nan")
+    near = cv2.dilate(vis.astype(np.uint8), np.ones((ring, ring), np.uint8)).astype(bool)
+    vs, us = np.nonzero(hand & near & valid_depth(depth))
+    if us.size < 10:
+        return float("nan")
+    if us.size > 400:
+        sel = rng.choice(us.size, 400, replace=False)
+        vs, us = vs[sel], us[sel]
+    uv = np.stack([us, vs], axis=1).astype(np.float64)
+    X = lift_pixels(uv, depth[vs, us], K)
+    pred = project_points(X @ M[:3, :3].T + M[:3, 3], K)
+    actual = uv + flow[vs, us].astype(np.float64)
+    return float(np.nanmedian(np.linalg.norm(actual - pred, axis=1)))
+
+
+def centre(points: np.ndarray) -> np.ndarray:
+    """(3,) median of (N, 3) points, NaN when empty."""
+    return np.median(points, axis=0) if points.shape[0] else np.full(3, np.nan)
+
+
+def nearest_distance(hand_points: np.ndarray, points: np.ndarray) -> float:
+    if hand_points.shape[0] == 0 or points.shape[0] == 0:
+        return float("nan")
+    d, _ = cKDTree(hand_points).query(points, k=1)
+    return float(np.min(d))
+
+
+def above_table(heights: np.ndarray, depth: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        thr = cfg.table.min_height + cfg.table.height_noise * np.nan_to_num(depth) ** 2
+        return (heights > thr) & (heights < cfg.table.max_height)
+
+
+def object_mask(
+    tr: Track,
+    t: int,
+    depth: np.ndarray,
+    heights: np.ndarray,
+    hand: np.ndarray,
+    other: np.ndarray | None,
+    K: Intrinsics,
+    cfg: SegmentConfig,
+) -> np.ndarray:
+    """Rendered model at frame t, re-fitted to depth: visible pixels plus depth-continuous growth, no hand."""
+    if t == 0:
+        return tr.mask0 & ~hand
+    sil, zb = render_points(tr.points_at(t), K, cfg.propagate.splat_close)
+    vis = visible_mask(sil, zb, depth, hand, cfg.propagate)
+    region = above_table(heights, depth, cfg) & ~hand
+    if other is not None:
+        region &= ~other
+    return grow_mask(vis, region, depth, cfg.propagate) & ~hand
+
+
+def static_mask(tr: Track, depth: np.ndarray, exclude: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
+    """A static object's mask: its reference pixels where the depth still agrees (not occluded)."""
+    ref = tr.mask0
+    z = tr.ref_depth if tr.ref_depth is not None else np.full(depth.shape, np.inf, dtype=np.float32)
+    return visible_mask(ref, z, depth, exclude, cfg.propagate) | (ref & ~valid_depth(depth) & ~exclude)
+
+
+def choose_object(tracks: list[Track], cfg: SegmentConfig, warnings: list[str]) -> int:
+    """The prompted object, else the touched segment that moved the most, else the most moved one."""
+    for i, tr in enumerate(tracks):
+        if tr.source == "prompt-object":
+            return i
+    cands = [i for i, tr in enumerate(tracks) if tr.source != "prompt-secondary"]
+    if not cands:
+        raise SegmentationFailed("only a secondary object was prompted and nothing else stands on the table")
+    moved = {i: max(tracks[i].displacement) for i in cands}
+    touched = {i: np.nanmin(np.asarray(tracks[i].hand_distance + [np.inf])) for i in cands}
+    ok = [i for i in cands if touched[i] < cfg.contact_distance and moved[i] >= cfg.min_motion]
+    if ok:
+        return max(ok, key=lambda i: moved[i])
+    movers = [i for i in cands if moved[i] >= cfg.min_motion]
+    if movers:
+        warnings.append("no moving segment was touched by a detected hand; took the one that moved most")
+        return max(movers, key=lambda i: moved[i])
+    warnings.append("no segment moved; took the one the hand came closest to (or the largest)")
+    return min(cands, key=lambda i: (touched[i], -tracks[i].mask0.sum()))
+
+
+@dataclass
+class VideoPass:
+    """What the tracking pass leaves besides the tracks' own per-frame records."""
+
+    hands: list[np.ndarray]  # per frame, np.packbits of the (H, W) hand mask
+    hand_src: list[HandSource]
+    hand_colors: ColorModel
+    rgb_cache: dict[int, np.ndarray]  # frames kept for the mask pass (when they fit in memory)
+    shape: tuple[int, int]
+
+    def hand_mask(self, t: int) -> np.ndarray:
+        """(H, W) bool hand mask of frame t."""
+        h, w = self.shape
+        return np.unpackbits(self.hands[t], count=h * w).reshape(self.shape).astype(bool)
+
+
+def track_video(
+    recording: Recording,
+    tracks: list[Track],
+    detector: HandDetector,
+    hand0: HandResult,
+    plane: Plane,
+    cfg: SegmentConfig,
+    rng: np.random.Generator,
+    report: Callable[[float, str], None],
+) -> VideoPass:
+    """Track every segment through the video and segment the hand per frame (fills the tracks' records)."""
+    n = recording.num_frames
+    K = recording.intrinsics
+    rgb0, depth0 = recording.rgb(0), recording.depth(0)
+    flow = DenseFlow(cfg.propagate.flow_preset, cfg.propagate.flow_scale)
+    hand_colors = ColorModel()
+    hand_colors.add(rgb0, hand0.mask)
+    rgb_cache: dict[int, np.ndarray] = {0: rgb0}
+    cache_rgb = n * rgb0.nbytes <= 512 * 2**20  # keep frames for the second pass when they fit
+    hands: list[np.ndarray] = [np.packbits(hand0.mask)]
+    hand_src: list[HandSource] = [hand0.source]
+    hp0 = hand_points(hand0.mask, depth0, K, rng) if hand0.present else np.zeros((0, 3))
+    hand_centre = [centre(hp0)]
+    for tr in tracks:
+        tr.hand_distance.append(nearest_distance(hp0, tr.sample))
+        tr.hand_motion.append(float("nan"))
+    prev_hand = hand0.mask
+    prev_rgb, prev_depth = rgb0, depth0
+    for t in range(1, n):
+        report(0.05 + 0.75 * t / n, f"tracking frame {t}/{n - 1}")
+        rgb, depth = recording.rgb(t), recording.depth(t)
+        if cache_rgb:
+            rgb_cache[t] = rgb
+        fl = flow(prev_rgb, rgb)
+        rendered = []
+        agree = np.zeros(depth.shape, dtype=bool)
+        for tr in tracks:
+            assert tr.vis is not None
+            step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng)
+            if step.inliers < cfg.carry_min_inliers and held(tr, prev_hand, cfg):
+                # the hand hides the object: it moves with the hand that holds it (paper: "hand occlusions")
+                last_sil = tr.sil if tr.sil is not None else tr.vis
+                near = cv2.dilate(tr.vis.astype(np.uint8) | last_sil.astype(np.uint8), np.ones((41, 41), np.uint8))
+                own = correspondences_3d(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng)
+                carry = track_step(
+                    fl,
+                    prev_depth,
+                    depth,
+                    tr.vis | (prev_hand & near.astype(bool)),
+                    K,
+                    cfg.propagate,
+                    rng,
+                    check=(own[0], own[1]),
+                )
+                if carry.ok:
+                    step = carry
+                    tr.carried.append(t)
+            tr.hand_motion.append(hand_motion_px(fl[0], prev_hand, tr.vis, prev_depth, step.T, K, rng))
+            if step.ok:
+                T = step.T @ tr.poses[-1]
+                tr.coasting = 0
+            else:
+                T = tr.poses[-1]
+                if len(tr.poses) >= 2 and tr.coasting < cfg.max_coast:
+                    # flow lost a fast-moving object (several cm per frame): keep its last velocity
+                    last = tr.poses[-1] @ np.linalg.inv(tr.poses[-2])
+                    if np.linalg.norm(last[:3, 3]) > cfg.coast_min_speed:
+                        T = last @ tr.poses[-1]
+                        tr.coasting += 1
+            tr.poses.append(T)
+            tr.inliers.append(step.inliers)
+            sil, zb = render_points(tr.points_at(t), K, cfg.propagate.splat_close)
+            tr.sil = sil
+            ag = visible_mask(sil, zb, depth, None, cfg.propagate)
+            veto = color_veto(rgb, ag, tr.colors, hand_colors)
+            rendered.append((sil, zb, veto))
+            agree |= ag & ~veto
+        hand = detector.detect(rgb, depth, rgb0=rgb0, depth0=depth0, object_mask=agree)
+        far = ~cv2.dilate(agree.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+        hand_colors.add(rgb, hand.mask & far)
+        hands.append(np.packbits(hand.mask))
+        hand_src.append(hand.source)
+        hp = hand_points(hand.mask, depth, K, rng) if hand.present else np.zeros((0, 3))
+        hand_centre.append(centre(hp))
+        region = above_table(plane_heights(depth, K, plane), depth, cfg) & ~hand.mask
+        edges = depth_edges(depth, cfg.propagate.grow_edge)
+        seeds = [visible_mask(sil, zb, depth, hand.mask | veto, cfg.propagate) for sil, zb, veto in rendered]
+        for i, (tr, (_sil, _zb, veto)) in enumerate(zip(tracks, rendered, strict=True)):
+            others = np.zeros(depth.shape, dtype=bool)
+            for j, sd in enumerate(seeds):
+                if j != i:
+                    others |= sd
+            # re-fit to depth here too, so the tracked pixels follow surfaces the model has not seen
+            tr.vis = grow_mask(seeds[i], region & ~veto & ~others, depth, cfg.propagate, edges=edges)
+            cur = tr.points_at(t, "sample")
+            prev = tr.sample @ tr.poses[t - 1][:3, :3].T + tr.poses[t - 1][:3, 3]
+            tr.speed.append(float(np.max(np.linalg.norm(cur - prev, axis=1))))
+            tr.displacement.append(float(np.max(np.linalg.norm(cur - tr.sample, axis=1))))
+            tr.hand_distance.append(nearest_distance(hp, cur))
+        prev_rgb, prev_depth, prev_hand = rgb, depth, hand.mask
+
+    return VideoPass(hands, hand_src, hand_colors, rgb_cache, (int(depth0.shape[0]), int(depth0.shape[1])))
