@@ -26,46 +26,17 @@ from typing import Any
 
 import numpy as np
 import viser
-import viser.transforms as vtf
-from sqlalchemy import select
 
-from ditto_core.camera import Intrinsics, lift_depth
-from server.services.media import decode_depth, decode_mask, decode_rgb
 from server.settings import Settings
-from server.viewer_robot import PandaModel, grasp_poses, joint_plan, plan_times, poses, simulated_base_in_camera
+from server.viewer_data import ViewerData, WarpScene
+from server.viewer_robot import RobotLayer, poses
+from server.viewer_scene import COLORS, NONE, SceneNodes, subsample, wxyz_pos
 from storage.blobs import BlobStore
 from storage.db import Database
-from storage.models import Demo, Frame, LiveScene, Mask, Run, Trajectory, WarpResult
 
 __all__ = ["ViewerHandle", "start_viewer", "COLORS"]
 
 log = logging.getLogger(__name__)
-
-NONE = "(none)"
-COLORS: dict[str, tuple[int, int, int]] = {
-    "object": (37, 99, 235),
-    "secondary": (234, 179, 8),
-    "hand": (219, 39, 119),
-    "trajectory": (239, 68, 68),
-    "object_anchored": (37, 99, 235),
-    "secondary_anchored": (234, 179, 8),
-    "blended": (22, 163, 74),
-    "grasp": (148, 163, 184),
-    "chosen_grasp": (22, 163, 74),
-}
-_MAX_POINTS = 60_000
-
-
-def _wxyz_pos(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(4, 4) rigid transform -> (wxyz quaternion, position) for viser."""
-    return vtf.SO3.from_matrix(np.asarray(T[:3, :3], dtype=np.float64)).wxyz, np.asarray(T[:3, 3], dtype=np.float64)
-
-
-def _subsample(points: np.ndarray, colors: np.ndarray, n: int = _MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
-    if len(points) <= n:
-        return points, colors
-    idx = np.linspace(0, len(points) - 1, n).astype(np.int64)
-    return points[idx], colors[idx]
 
 
 @dataclass
@@ -135,21 +106,19 @@ class _Viewer:
         self.db = db
         self.blobs = blobs
         self.nodes = nodes
+        self.data = ViewerData(db, blobs)
         self.sel = _Selection()
         self.lock = threading.RLock()
         self._quiet = False  # set while the code itself changes GUI values
         self._traj_doc: dict[str, Any] | None = None
         self._object_points: np.ndarray | None = None  # (N, 3) demo camera frame at frames[0]
         self._num_frames = 0
-        self._plan: np.ndarray | None = None
-        self._plan_t: np.ndarray | None = None  # seconds of the plan's samples, when the run stores them
-        self._T_cam_base = np.eye(4)
         self._warp_doc: dict[str, Any] = {}
         self._aimed = False
         self._signature: tuple[Any, ...] | None = None
         self._reloading = threading.Lock()
-        self._sim_bases: dict[tuple[str, int, tuple[int, int]], np.ndarray | None] = {}
-        self._robot: PandaModel | None = None
+        self.scene_nodes = SceneNodes(server, nodes)
+        self.robot = RobotLayer(self.scene_nodes)
         server.scene.set_up_direction("-y")
         self._build_gui()
         self.reload_lists()
@@ -173,26 +142,6 @@ class _Viewer:
                     log.exception("viewer: reloading the lists failed")
 
         threading.Thread(target=reload, name="viewer-reload", daemon=True).start()
-
-    # ---------------------------------------------------------------- scene bookkeeping --------
-    def _add(self, name: str, make: Callable[[], Any]) -> Any:
-        old = self.nodes.pop(name, None)
-        if old is not None:
-            old.remove()
-        h = make()
-        self.nodes[name] = h
-        return h
-
-    def _add_path(self, name: str, points: np.ndarray, color: tuple[int, int, int], width: float = 3.0) -> None:
-        scene = self.server.scene
-        self._add(
-            name,
-            lambda: scene.add_spline_catmull_rom(name, points, color=color, thickness=width, thickness_units="screen"),
-        )
-
-    def _clear(self, prefix: str) -> None:
-        for name in [n for n in self.nodes if n.startswith(prefix)]:
-            self.nodes.pop(name).remove()
 
     # ---------------------------------------------------------------- GUI ----------------------
     def _build_gui(self) -> None:
@@ -271,13 +220,8 @@ class _Viewer:
 
         ``only_if_changed``: skip redrawing when no demo, trajectory or warp was added or removed since.
         """
-        with self.lock, self.db.read() as s:
-            demos = s.execute(select(Demo.id, Demo.name).order_by(Demo.id)).all()
-            signature = (
-                tuple(demos),
-                tuple(s.execute(select(Trajectory.id).order_by(Trajectory.id)).scalars()),
-                tuple(s.execute(select(WarpResult.id).order_by(WarpResult.id)).scalars()),
-            )
+        with self.lock:
+            demos, signature = self.data.demos()
         if only_if_changed and signature == self._signature:
             return
         self._signature = signature
@@ -291,24 +235,6 @@ class _Viewer:
         if self.sel.demo_id is not None:
             self.show_demo(self.sel.demo_id, self.sel.trajectory_id)
 
-    def _traj_options(self, demo_id: int) -> list[str]:
-        with self.db.read() as s:
-            rows = s.execute(
-                select(Trajectory.id, Trajectory.method).where(Trajectory.demo_id == demo_id).order_by(Trajectory.id)
-            ).all()
-        return [f"{i}: {m}" for i, m in rows]
-
-    def _warp_options(self, trajectory_id: int | None) -> list[str]:
-        if trajectory_id is None:
-            return []
-        with self.db.read() as s:
-            rows = s.execute(
-                select(WarpResult.id, WarpResult.live_id)
-                .where(WarpResult.trajectory_id == trajectory_id)
-                .order_by(WarpResult.id)
-            ).all()
-        return [f"{i}: live {lv}" for i, lv in rows]
-
     def _on_warp(self) -> None:
         wid = _id(self.g_warp.value)
         if wid is None:
@@ -317,58 +243,33 @@ class _Viewer:
             self.show_warp(wid)
 
     # ---------------------------------------------------------------- demo ---------------------
-    def _intrinsics(self, row: Demo | LiveScene) -> Intrinsics:
-        return Intrinsics(fx=row.fx, fy=row.fy, cx=row.cx, cy=row.cy, width=row.width, height=row.height)
-
-    def _frame_cloud(self, demo_id: int, index: int) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray], bool]:
-        """Points (N, 3), colours (N, 3) uint8, masks per kind and the bad flag of one demo frame."""
-        with self.db.read() as s:
-            demo = s.get(Demo, demo_id)
-            frame = s.execute(select(Frame).where(Frame.demo_id == demo_id, Frame.index == index)).scalar_one_or_none()
-            if demo is None or frame is None:
-                raise LookupError(f"demo {demo_id} has no frame {index}")
-            K = self._intrinsics(demo)
-            masks_rows = s.execute(select(Mask.kind, Mask.sha).where(Mask.frame_id == frame.id)).all()
-            rgb_sha, depth_sha, bad = frame.rgb_sha, frame.depth_sha, frame.bad
-        rgb = decode_rgb(self.blobs.read(rgb_sha))
-        depth = decode_depth(self.blobs.read(depth_sha))
-        masks = {k: decode_mask(self.blobs.read(sha), depth.shape) for k, sha in masks_rows}
-        pts, uv = lift_depth(depth, K)
-        cols = rgb[uv[:, 1], uv[:, 0]].astype(np.float64)
-        for kind, m in masks.items():
-            inside = m[uv[:, 1], uv[:, 0]]
-            cols[inside] = 0.45 * cols[inside] + 0.55 * np.asarray(COLORS.get(kind, (255, 0, 0)), dtype=np.float64)
-        return pts, cols.astype(np.uint8), masks, bad
-
     def show_demo(self, demo_id: int | None, trajectory_id: int | None) -> None:
         with self.lock:
-            self._clear("/warp")
-            self._clear("/live")
-            self._clear("/robot")
-            self._clear("/grasps")
+            self.scene_nodes.clear("/warp")
+            self.scene_nodes.clear("/live")
+            self.scene_nodes.clear("/robot")
+            self.scene_nodes.clear("/grasps")
             self.sel.warp_id = None
             if demo_id is None:
-                self._clear("/demo")
-                self._clear("/traj")
+                self.scene_nodes.clear("/demo")
+                self.scene_nodes.clear("/traj")
                 return
-            with self.db.read() as s:
-                demo = s.get(Demo, demo_id)
-                if demo is None:
-                    self._set_status(f"Demo {demo_id} no longer exists.")
-                    return
-                self._num_frames = demo.num_frames
-                name = demo.name
+            info = self.data.demo(demo_id)
+            if info is None:
+                self._set_status(f"Demo {demo_id} no longer exists.")
+                return
+            self._num_frames, name = info
             if demo_id != self.sel.demo_id:
                 trajectory_id = trajectory_id if trajectory_id is not None else None
             self.sel.demo_id = demo_id
-            topts = self._traj_options(demo_id)
+            topts = self.data.trajectory_options(demo_id)
             if trajectory_id is None and topts and self.sel.trajectory_id is None:
                 trajectory_id = _id(topts[-1])
             if trajectory_id is not None and trajectory_id not in [_id(o) for o in topts]:
                 trajectory_id = _id(topts[-1]) if topts else None
             self.sel.trajectory_id = trajectory_id
             self._set_options(self.g_traj, topts, next((o for o in topts if _id(o) == trajectory_id), NONE))
-            self._set_options(self.g_warp, [NONE, *self._warp_options(trajectory_id)], NONE)
+            self._set_options(self.g_warp, [NONE, *self.data.warp_options(trajectory_id)], NONE)
             self._load_trajectory(trajectory_id)
             start = int(self._traj_doc["start_frame"]) if self._traj_doc else 0
             self._slider(self.g_frame, self._num_frames, start)
@@ -377,15 +278,13 @@ class _Viewer:
             self._show_trajectory_nodes()
 
     def _load_trajectory(self, trajectory_id: int | None) -> None:
-        self._clear("/traj")
+        self.scene_nodes.clear("/traj")
         self._traj_doc = None
         self._object_points = None
         if trajectory_id is None:
             self._slider(self.g_step, 1, 0)
             return
-        with self.db.read() as s:
-            traj = s.get(Trajectory, trajectory_id)
-            doc = dict(traj.document) if traj is not None else None
+        doc = self.data.trajectory_document(trajectory_id)
         if doc is None or poses(doc.get("T_cam_object")) is None:
             return
         self._traj_doc = doc
@@ -394,19 +293,7 @@ class _Viewer:
         self.sel.step = 0
         # Object points at the first sampled frame (object mask, lifted), demo camera frame.
         try:
-            pts, _, masks, _ = self._frame_cloud(self.sel.demo_id or 0, int(frames[0]))
-            if "object" in masks:
-                with self.db.read() as s:
-                    demo = s.get(Demo, self.sel.demo_id)
-                    assert demo is not None
-                    K = self._intrinsics(demo)
-                    frame = s.execute(
-                        select(Frame).where(Frame.demo_id == demo.id, Frame.index == int(frames[0]))
-                    ).scalar_one()
-                    depth_sha = frame.depth_sha
-                depth = decode_depth(self.blobs.read(depth_sha))
-                obj, _ = lift_depth(depth, K, masks["object"])
-                self._object_points = obj if len(obj) else None
+            self._object_points = self.data.object_points(self.sel.demo_id or 0, int(frames[0]))
         except (LookupError, KeyError, ValueError) as exc:
             log.warning("viewer: no object points for trajectory %s: %s", trajectory_id, exc)
 
@@ -430,14 +317,14 @@ class _Viewer:
         T = poses(d["T_cam_object"])
         assert T is not None
         scene = self.server.scene
-        wxyz = np.stack([_wxyz_pos(t)[0] for t in T])
+        wxyz = np.stack([wxyz_pos(t)[0] for t in T])
         pos = T[:, :3, 3]
-        self._add(
+        self.scene_nodes.add(
             "/traj/frames",
             lambda: scene.add_batched_axes("/traj/frames", wxyz, pos, axes_length=0.03, axes_radius=0.0015),
         )
         if len(pos) >= 2:
-            self._add(
+            self.scene_nodes.add(
                 "/traj/path",
                 lambda: scene.add_spline_catmull_rom(
                     "/traj/path", pos, color=COLORS["trajectory"], thickness=3.0, thickness_units="screen"
@@ -448,7 +335,7 @@ class _Viewer:
             h = np.append(np.asarray(hand, dtype=np.float64), 1.0)
             hp = (T @ h)[:, :3]
             if len(hp) >= 2:
-                self._add(
+                self.scene_nodes.add(
                     "/traj/hand_path",
                     lambda: scene.add_spline_catmull_rom(
                         "/traj/hand_path", hp, color=COLORS["hand"], thickness=2.0, thickness_units="screen"
@@ -470,23 +357,23 @@ class _Viewer:
             self.sel.step = step
             self._set_quiet(self.g_step, "value", step)
             scene = self.server.scene
-            q, p = _wxyz_pos(T[step])
-            self._add(
+            q, p = wxyz_pos(T[step])
+            self.scene_nodes.add(
                 "/traj/current",
                 lambda: scene.add_frame("/traj/current", axes_length=0.06, axes_radius=0.003, wxyz=q, position=p),
             )
             if self._object_points is not None:
                 M = T[step] @ np.linalg.inv(T[0])
                 moved = self._object_points @ M[:3, :3].T + M[:3, 3]
-                moved, cols = _subsample(moved, np.tile(np.asarray(COLORS["object"], np.uint8), (len(moved), 1)), 8000)
-                self._add(
+                moved, cols = subsample(moved, np.tile(np.asarray(COLORS["object"], np.uint8), (len(moved), 1)), 8000)
+                self.scene_nodes.add(
                     "/traj/object_points",
                     lambda: scene.add_point_cloud("/traj/object_points", moved, cols, point_size=0.004),
                 )
             hand = d.get("hand_in_object")
             if hand is not None:
                 hp = (T[step] @ np.append(np.asarray(hand, dtype=np.float64), 1.0))[:3]
-                self._add(
+                self.scene_nodes.add(
                     "/traj/hand",
                     lambda: scene.add_icosphere("/traj/hand", radius=0.012, color=COLORS["hand"], position=hp),
                 )
@@ -512,10 +399,10 @@ class _Viewer:
             if self.sel.warp_id is not None:
                 self._update_status()
                 return
-            pts, cols, _, _ = self._frame_cloud(self.sel.demo_id, index)
-            pts, cols = _subsample(pts, cols)
+            cloud = self.data.frame_cloud(self.sel.demo_id, index)
+            pts, cols = subsample(cloud.points, cloud.colors)
             self._aim_camera(pts)
-            self._add(
+            self.scene_nodes.add(
                 "/demo/cloud",
                 lambda: self.server.scene.add_point_cloud("/demo/cloud", pts, cols, point_size=0.003),
             )
@@ -535,11 +422,7 @@ class _Viewer:
     def _update_status(self) -> None:
         if self.sel.demo_id is None:
             return self._set_status("No demonstration selected.")
-        with self.db.read() as s:
-            frame = s.execute(
-                select(Frame).where(Frame.demo_id == self.sel.demo_id, Frame.index == self.sel.frame)
-            ).scalar_one_or_none()
-            bad = bool(frame.bad) if frame is not None else False
+        bad = self.data.frame_bad(self.sel.demo_id, self.sel.frame)
         sampled = self._traj_doc is not None and self.sel.frame in self._traj_doc["frames"]
         self._set_status(
             f"Frame **{self.sel.frame}** / {self._num_frames - 1}: "
@@ -554,48 +437,29 @@ class _Viewer:
         with self.lock:
             if self.sel.demo_id is None:
                 raise LookupError("no demonstration selected")
-            with self.db.write() as s:
-                frame = s.execute(
-                    select(Frame).where(Frame.demo_id == self.sel.demo_id, Frame.index == self.sel.frame)
-                ).scalar_one()
-                frame.bad = not frame.bad
-                value = bool(frame.bad)
+            value = self.data.toggle_bad(self.sel.demo_id, self.sel.frame)
             self._update_status()
             return value
 
     # ---------------------------------------------------------------- warp ---------------------
     def show_warp(self, warp_id: int) -> None:
         with self.lock:
-            with self.db.read() as s:
-                warp = s.get(WarpResult, warp_id)
-                if warp is None:
-                    self._set_status(f"Warp {warp_id} no longer exists.")
-                    return
-                doc = dict(warp.document)
-                live = s.get(LiveScene, warp.live_id)
-                run = s.execute(select(Run).where(Run.warp_id == warp_id).order_by(Run.id.desc())).scalars().first()
-                run_doc = dict(run.document) if run is not None else {}
-                live_data = (
-                    (self._intrinsics(live), live.rgb_sha, live.depth_sha, live.name) if live is not None else None
-                )
-                sim_key = (
-                    (str(live.task), int(live.seed or 0), (int(live.width), int(live.height)))
-                    if live is not None and live.source == "simulated" and live.task
-                    else None
-                )
+            ws = self.data.warp_scene(warp_id)
+            if ws is None:
+                self._set_status(f"Warp {warp_id} no longer exists.")
+                return
+            doc, run_doc = ws.doc, ws.run_doc
             self.sel.warp_id = warp_id
-            self._sync_warp_dropdown(warp)
+            self._sync_warp_dropdown(ws)
             for prefix in ("/demo", "/traj", "/live", "/warp", "/grasps", "/robot"):
-                self._clear(prefix)
+                self.scene_nodes.clear(prefix)
             scene = self.server.scene
-            if live_data is not None:
-                K, rgb_sha, depth_sha, _ = live_data
-                rgb = decode_rgb(self.blobs.read(rgb_sha))
-                depth = decode_depth(self.blobs.read(depth_sha))
-                pts, uv = lift_depth(depth, K)
-                pts, cols = _subsample(pts, rgb[uv[:, 1], uv[:, 0]])
+            if ws.live_points is not None and ws.live_colors is not None:
+                pts, cols = subsample(ws.live_points, ws.live_colors)
                 self._aim_camera(pts, force=True)
-                self._add("/live/cloud", lambda: scene.add_point_cloud("/live/cloud", pts, cols, point_size=0.003))
+                self.scene_nodes.add(
+                    "/live/cloud", lambda: scene.add_point_cloud("/live/cloud", pts, cols, point_size=0.003)
+                )
             self._warp_doc = doc
             paths = {
                 "blended": poses(doc.get("T_cam_object")),
@@ -605,11 +469,11 @@ class _Viewer:
             for key, T in paths.items():
                 if T is None or len(T) < 2:
                     continue
-                self._add_path(f"/warp/{key}", T[:, :3, 3], COLORS[key])
+                self.scene_nodes.add_path(f"/warp/{key}", T[:, :3, 3], COLORS[key])
             Tb = paths["blended"]
             if Tb is not None:
-                wxyz = np.stack([_wxyz_pos(t)[0] for t in Tb])
-                self._add(
+                wxyz = np.stack([wxyz_pos(t)[0] for t in Tb])
+                self.scene_nodes.add(
                     "/warp/frames",
                     lambda: scene.add_batched_axes(
                         "/warp/frames", wxyz, Tb[:, :3, 3], axes_length=0.03, axes_radius=0.0015
@@ -618,29 +482,27 @@ class _Viewer:
                 self._slider(self.g_step, len(Tb), 0)
             hand = doc.get("hand_cam")
             if hand is not None:
-                self._add(
+                self.scene_nodes.add(
                     "/warp/hand",
                     lambda: scene.add_icosphere(
                         "/warp/hand", radius=0.012, color=COLORS["hand"], position=np.asarray(hand, dtype=np.float64)
                     ),
                 )
-            T_cam_base = self._sim_base(sim_key)
-            self._show_grasps(run_doc, T_cam_base)
+            T_cam_base = self.robot.simulated_base(ws.sim_key)
+            self.robot.show_grasps(run_doc, T_cam_base)
             self._setup_robot(run_doc, T_cam_base)
             om = doc.get("object_match") or {}
             self.g_info.content = (
-                f"Warp `{warp_id}` onto live scene `{live_data[3] if live_data else '?'}`: "
+                f"Warp `{warp_id}` onto live scene `{ws.live_name or '?'}`: "
                 f"{len(doc.get('frames', []))} poses, mixing {doc.get('mixing', '?')}, "
                 f"object match {om.get('inliers', '?')} inliers · paths: blended (green), "
                 f"object-anchored (blue), secondary-anchored (amber)"
             )
             self._show_warp_step(0)
 
-    def _sync_warp_dropdown(self, warp: WarpResult) -> None:
+    def _sync_warp_dropdown(self, warp: WarpScene) -> None:
         """Show ``warp`` as selected in the dropdowns (also when chosen from code, not the GUI)."""
-        with self.db.read() as s:
-            traj = s.get(Trajectory, warp.trajectory_id)
-            demo_id = traj.demo_id if traj is not None else None
+        demo_id = warp.demo_id
         if demo_id is not None and demo_id != self.sel.demo_id:
             self.sel.demo_id = demo_id
             self._set_options(
@@ -649,10 +511,10 @@ class _Viewer:
                 next((o for o in self.g_demo.options if _id(o) == demo_id), self.g_demo.value),
             )
         self.sel.trajectory_id = warp.trajectory_id
-        topts = self._traj_options(demo_id) if demo_id is not None else []
+        topts = self.data.trajectory_options(demo_id) if demo_id is not None else []
         self._set_options(self.g_traj, topts, next((o for o in topts if _id(o) == warp.trajectory_id), NONE))
-        wopts = [NONE, *self._warp_options(warp.trajectory_id)]
-        self._set_options(self.g_warp, wopts, next((o for o in wopts if _id(o) == warp.id), NONE))
+        wopts = [NONE, *self.data.warp_options(warp.trajectory_id)]
+        self._set_options(self.g_warp, wopts, next((o for o in wopts if _id(o) == warp.warp_id), NONE))
 
     def _show_warp_step(self, step: int) -> None:
         Tb = poses(self._warp_doc.get("T_cam_object"))
@@ -661,8 +523,8 @@ class _Viewer:
         step = int(np.clip(step, 0, len(Tb) - 1))
         self.sel.step = step
         self._set_quiet(self.g_step, "value", step)
-        q, p = _wxyz_pos(Tb[step])
-        self._add(
+        q, p = wxyz_pos(Tb[step])
+        self.scene_nodes.add(
             "/warp/current",
             lambda: self.server.scene.add_frame(
                 "/warp/current", axes_length=0.06, axes_radius=0.003, wxyz=q, position=p
@@ -670,103 +532,15 @@ class _Viewer:
         )
         self._apply_visibility()
 
-    def _sim_base(self, key: tuple[str, int, tuple[int, int]] | None) -> np.ndarray | None:
-        """The arm base in the camera of a simulated live scene (cached; None for uploaded scenes)."""
-        if key is None:
-            return None
-        if key not in self._sim_bases:
-            self._sim_bases[key] = simulated_base_in_camera(*key)
-        return self._sim_bases[key]
-
-    def _show_grasps(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> None:
-        scene = self.server.scene
-        cands, chosen = grasp_poses(run_doc, T_cam_base)
-        if cands is not None:
-            wxyz = np.stack([_wxyz_pos(t)[0] for t in cands])
-            pos = cands[:, :3, 3]
-            self._add(
-                "/grasps/candidates",
-                lambda: scene.add_batched_axes("/grasps/candidates", wxyz, pos, axes_length=0.02, axes_radius=0.001),
-            )
-            self._add(
-                "/grasps/candidate_lines",
-                lambda: scene.add_line_segments(
-                    "/grasps/candidate_lines", _gripper_lines(cands), COLORS["grasp"], thickness=0.0015
-                ),
-            )
-        if chosen is not None:
-            q, p = _wxyz_pos(chosen)
-            self._add(
-                "/grasps/chosen",
-                lambda: scene.add_frame("/grasps/chosen", axes_length=0.08, axes_radius=0.004, wxyz=q, position=p),
-            )
-            self._add(
-                "/grasps/chosen_lines",
-                lambda: scene.add_line_segments(
-                    "/grasps/chosen_lines", _gripper_lines(chosen[None]), COLORS["chosen_grasp"], thickness=0.004
-                ),
-            )
-
     def _setup_robot(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> None:
-        plan = joint_plan(run_doc, T_cam_base)
-        self._plan = None
-        if plan is None:
-            self._slider(self.g_time, 1, 0)
-            self.g_robot_info.content = "This warp has no run with a stored joint trajectory."
-            return
-        try:
-            if self._robot is None:
-                self._robot = PandaModel()
-        except Exception as exc:  # the URDF or its meshes are not available
-            self.g_robot_info.content = f"Panda model unavailable: {exc}"
-            return
-        self._plan, self._T_cam_base = plan
-        times = plan_times(run_doc)
-        self._plan_t = times if times is not None and len(times) == len(self._plan) else None
-        self._slider(self.g_time, len(self._plan), 0)
-        self.g_robot_info.content = (
-            f"Panda along the plan: {len(self._plan)} waypoints"
-            + (f" over {self._plan_t[-1]:.1f} s of simulated time." if self._plan_t is not None else ".")
-            if len(self._plan) > 1
-            else "Panda in its observation pose (the run stores no joint trajectory)."
-        )
+        self.g_robot_info.content = self.robot.load(run_doc, T_cam_base)
+        self._slider(self.g_time, max(1, self.robot.num_samples), 0)
         self._show_robot_at(0)
 
     def _show_robot_at(self, k: int) -> None:
-        if self._plan is None or self._robot is None:
-            return
-        k = int(np.clip(k, 0, len(self._plan) - 1))
-        if self._plan_t is not None:
-            self.g_robot_info.content = (
-                f"Panda along the executed plan: sample {k + 1}/{len(self._plan)}, "
-                f"t = {self._plan_t[k]:.2f} s of {self._plan_t[-1]:.2f} s."
-            )
-        for i, (name, mesh, T) in enumerate(self._robot.placements(self._plan[k])):
-            node = f"/robot/{i}_{name}"
-            Tc = self._T_cam_base @ T
-            q, p = _wxyz_pos(Tc)
-            h = self.nodes.get(node)
-            if h is None:
-                self.nodes[node] = self.server.scene.add_mesh_trimesh(node, mesh, wxyz=q, position=p)
-            else:
-                h.wxyz, h.position = q, p
-
-
-def _gripper_lines(T: np.ndarray, width: float = 0.08, depth: float = 0.05) -> np.ndarray:
-    """(N, 4, 4) tool-centre poses -> (N * 4, 2, 3) line segments of an open parallel gripper:
-    the approach stem along -z behind the tcp, the palm along y, the two fingers along +z."""
-    h = width / 2
-    local = np.array(
-        [
-            [[0, 0, -2 * depth], [0, 0, -depth]],  # stem
-            [[0, -h, -depth], [0, h, -depth]],  # palm
-            [[0, -h, -depth], [0, -h, 0]],  # finger
-            [[0, h, -depth], [0, h, 0]],  # finger
-        ],
-        dtype=np.float64,
-    )
-    seg = np.einsum("nij,skj->nski", T[:, :3, :3], local) + T[:, None, None, :3, 3]
-    return seg.reshape(-1, 2, 3).astype(np.float32)
+        text = self.robot.show_at(k)
+        if text is not None:
+            self.g_robot_info.content = text
 
 
 def _id(option: str | None) -> int | None:

@@ -1,5 +1,6 @@
-"""What the viewer reads from a run: grasp poses, the joint trajectory and the robot base, and the
-Panda's meshes placed by Pinocchio forward kinematics (the ``example-robot-data`` URDF).
+"""What the viewer reads from a run: grasp poses, the joint trajectory and the robot base, the
+Panda's meshes placed by Pinocchio forward kinematics (the ``example-robot-data`` URDF), and the
+robot layer of a warp's scene that draws them (:class:`RobotLayer`).
 
 The RUN document is written by the robot helper; these readers accept the field names it may use
 and return ``None`` when a run stores nothing of the kind, so the viewer shows what exists.
@@ -12,8 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from server.viewer_scene import COLORS, SceneNodes, gripper_lines, wxyz_pos
+
 __all__ = [
     "PandaModel",
+    "RobotLayer",
     "poses",
     "first",
     "grasp_poses",
@@ -207,3 +211,104 @@ class PandaModel:
             for (name, mesh), M in zip(self.meshes, self.gdata.oMg, strict=False)
             if mesh is not None
         ]
+
+
+class RobotLayer:
+    """The robot part of a warp's scene (live camera frame): the run's grasp candidates and chosen grasp,
+    and the Panda placed along the run's joint trajectory.
+
+    It draws into the viewer's :class:`~server.viewer_scene.SceneNodes` under ``/grasps`` and ``/robot``
+    and returns the texts the viewer's GUI shows; the viewer owns the sliders.
+    """
+
+    def __init__(self, nodes: SceneNodes) -> None:
+        self.nodes = nodes
+        self.plan: np.ndarray | None = None  # (N, 7+) joint positions, radians
+        self.plan_t: np.ndarray | None = None  # (N,) seconds of the plan's samples, when the run stores them
+        self.T_cam_base = np.eye(4)
+        self._robot: PandaModel | None = None
+        self._sim_bases: dict[tuple[str, int, tuple[int, int]], np.ndarray | None] = {}
+
+    @property
+    def num_samples(self) -> int:
+        """Waypoints of the loaded plan (0 when none is loaded)."""
+        return 0 if self.plan is None else len(self.plan)
+
+    def simulated_base(self, key: tuple[str, int, tuple[int, int]] | None) -> np.ndarray | None:
+        """``T_cam_base`` of a simulated live scene (task, seed, resolution), cached; None for uploaded scenes."""
+        if key is None:
+            return None
+        if key not in self._sim_bases:
+            self._sim_bases[key] = simulated_base_in_camera(*key)
+        return self._sim_bases[key]
+
+    def show_grasps(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> None:
+        """Grasp candidates (small axes + grey gripper outlines) and the chosen grasp (green) of ``run_doc``."""
+        scene = self.nodes.scene
+        cands, chosen = grasp_poses(run_doc, T_cam_base)
+        if cands is not None:
+            wxyz = np.stack([wxyz_pos(t)[0] for t in cands])
+            pos = cands[:, :3, 3]
+            self.nodes.add(
+                "/grasps/candidates",
+                lambda: scene.add_batched_axes("/grasps/candidates", wxyz, pos, axes_length=0.02, axes_radius=0.001),
+            )
+            self.nodes.add(
+                "/grasps/candidate_lines",
+                lambda: scene.add_line_segments(
+                    "/grasps/candidate_lines", gripper_lines(cands), COLORS["grasp"], thickness=0.0015
+                ),
+            )
+        if chosen is not None:
+            q, p = wxyz_pos(chosen)
+            self.nodes.add(
+                "/grasps/chosen",
+                lambda: scene.add_frame("/grasps/chosen", axes_length=0.08, axes_radius=0.004, wxyz=q, position=p),
+            )
+            self.nodes.add(
+                "/grasps/chosen_lines",
+                lambda: scene.add_line_segments(
+                    "/grasps/chosen_lines", gripper_lines(chosen[None]), COLORS["chosen_grasp"], thickness=0.004
+                ),
+            )
+
+    def load(self, run_doc: dict[str, Any], T_cam_base: np.ndarray | None) -> str:
+        """Load the run's joint trajectory (``plan`` stays None when it stores none) and return the text
+        describing it; the Panda is not drawn until :meth:`show_at`."""
+        plan = joint_plan(run_doc, T_cam_base)
+        self.plan = None
+        if plan is None:
+            return "This warp has no run with a stored joint trajectory."
+        try:
+            if self._robot is None:
+                self._robot = PandaModel()
+        except Exception as exc:  # the URDF or its meshes are not available
+            return f"Panda model unavailable: {exc}"
+        self.plan, self.T_cam_base = plan
+        times = plan_times(run_doc)
+        self.plan_t = times if times is not None and len(times) == len(self.plan) else None
+        if len(self.plan) <= 1:
+            return "Panda in its observation pose (the run stores no joint trajectory)."
+        return f"Panda along the plan: {len(self.plan)} waypoints" + (
+            f" over {self.plan_t[-1]:.1f} s of simulated time." if self.plan_t is not None else "."
+        )
+
+    def show_at(self, k: int) -> str | None:
+        """Place the Panda's meshes at waypoint ``k`` (clipped); the new text when the plan is timed, else None."""
+        if self.plan is None or self._robot is None:
+            return None
+        k = int(np.clip(k, 0, len(self.plan) - 1))
+        for i, (name, mesh, T) in enumerate(self._robot.placements(self.plan[k])):
+            node = f"/robot/{i}_{name}"
+            q, p = wxyz_pos(self.T_cam_base @ T)
+            h = self.nodes.nodes.get(node)
+            if h is None:
+                self.nodes.nodes[node] = self.nodes.scene.add_mesh_trimesh(node, mesh, wxyz=q, position=p)
+            else:
+                h.wxyz, h.position = q, p
+        if self.plan_t is None:
+            return None
+        return (
+            f"Panda along the executed plan: sample {k + 1}/{len(self.plan)}, "
+            f"t = {self.plan_t[k]:.2f} s of {self.plan_t[-1]:.2f} s."
+        )
