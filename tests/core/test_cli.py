@@ -14,25 +14,14 @@ from ditto_core.cli_pipeline import parse_frame_list, parse_options
 from ditto_core.documents import TrajDocument, WarpedDocument
 from ditto_core.errors import InvalidConfig
 from ditto_core.io import load_recording, save_episode
-from ditto_core.synthetic import SyntheticConfig, make_live_scene, make_sequence
+from ditto_core.synthetic import make_live_scene
+
+from .synth import small_sequence
 
 
 @pytest.fixture(scope="module")
 def dirs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    seq = make_sequence(
-        SyntheticConfig(
-            width=320,
-            height=240,
-            fx=300,
-            fy=300,
-            num_frames=8,
-            t_start=2,
-            t_stop=6,
-            motion_translation=(0.02, 0.01, 0.015),
-            motion_rotation=(0.0, 0.06, 0.04),
-            seed=5,
-        )
-    )
+    seq = small_sequence(seed=5)
     root = tmp_path_factory.mktemp("cli")
     demo = save_episode(root / "demo", seq.recording)
     live = save_episode(root / "live", make_live_scene(seq, object_shift=(0.03, 0.0), object_yaw=0.2).recording)

@@ -17,6 +17,8 @@ from ditto_core.synthetic import LiveScene, SyntheticConfig, SyntheticSequence, 
 from ditto_core.trajectory import ExtractConfig, extract_trajectory, hand_position, sample_frames
 from ditto_core.warp import WarpConfig, warp_trajectory
 
+from .synth import small_sequence
+
 
 @pytest.fixture(scope="module")
 def seq() -> SyntheticSequence:
@@ -118,20 +120,7 @@ class _Nothing:
 
 
 def _small_sequence() -> SyntheticSequence:
-    return make_sequence(
-        SyntheticConfig(
-            width=320,
-            height=240,
-            fx=300,
-            fy=300,
-            num_frames=8,
-            t_start=2,
-            t_stop=6,
-            motion_translation=(0.02, 0.01, 0.015),
-            motion_rotation=(0.0, 0.06, 0.04),
-            seed=3,
-        )
-    )
+    return small_sequence(seed=3)
 
 
 def test_weak_steps_are_flagged_not_replaced() -> None:
