@@ -5,12 +5,8 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 bash scripts/setup.sh
-VENV="${DITTO_VENV:-$HOME/.local/share/ditto-studio/venv}"
-export PATH="$VENV/bin:$PATH"
-# The checkout being run wins over whatever editable install the shared venv holds.
-export PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}"
-export MUJOCO_GL="${MUJOCO_GL:-egl}"
-export PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-egl}"
+# shellcheck source=scripts/env.sh
+source "$ROOT/scripts/env.sh"
 
 echo "[test] ruff"
 ruff check ditto_core storage server tests
