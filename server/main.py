@@ -25,6 +25,7 @@ from server.api.deps import AppState, require_token
 from server.api.routes import demos, health, jobs, results
 from server.errors import Unauthorized, status_for
 from server.jobs import make_backend
+from server.services.cache import BodyCache
 from server.services.jobs import create_job, recover_jobs
 from server.settings import Settings
 from storage.blobs import BlobStore
@@ -84,7 +85,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     blobs = BlobStore(settings.blob_dir, fsync=settings.blob_fsync)
     db = Database(settings.resolved_database_url, blobs=blobs)
     db.migrate()
-    state = AppState(settings=settings, db=db, blobs=blobs, backend=make_backend(settings))
+    state = AppState(
+        settings=settings,
+        db=db,
+        blobs=blobs,
+        backend=make_backend(settings),
+        cache=BodyCache(settings.response_cache_bytes),
+    )
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

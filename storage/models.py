@@ -12,9 +12,23 @@ import enum
 from datetime import datetime, timezone
 from typing import Any
 
-from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, UniqueConstraint
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    UniqueConstraint,
+    event,
+    select,
+    update,
+)
 from sqlalchemy.engine import Dialect
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, UOWTransaction, mapped_column, relationship
 from sqlalchemy.types import TypeDecorator
 
 __all__ = [
@@ -120,6 +134,10 @@ class Demo(Base):
     t_stop: Mapped[int | None] = mapped_column(Integer, default=None)
     redirect: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    # Incremented in the same transaction as every change of the demo, its frames or their masks (the
+    # flush hook at the end of this module), so ``(id, created_at, version)`` identifies what
+    # ``GET /demos/{id}`` shows: the API's response cache and ETag are keyed by it.
+    version: Mapped[int] = mapped_column(Integer, default=1, server_default="1")
 
     frames: Mapped[list[Frame]] = relationship(
         back_populates="demo", cascade="all, delete-orphan", passive_deletes=True, order_by="Frame.index"
@@ -254,3 +272,50 @@ BLOB_COLUMNS = (
     LiveScene.thumb_sha,
     Run.video_sha,
 )
+
+
+# -- Demo.version: bumped on every change of a demo, its frames or their masks --------------------
+# A hook on every ORM session (API, pool and Celery workers alike): before a flush it collects the demos
+# whose row, frames or masks are new, changed or deleted; after it, one UPDATE increments their
+# ``version`` in the same transaction. Writes must go through the ORM unit of work (``session.add``,
+# attribute changes, ``session.delete``); a bulk ``update()``/``delete()`` of frames or masks must bump
+# ``Demo.version`` itself. ``tests/server/test_server_cache.py`` checks every write path.
+_BUMP_KEY = "ditto_bump_demos"
+
+
+@event.listens_for(Session, "before_flush")
+def _collect_changed_demos(session: Session, _flush: UOWTransaction, _instances: object) -> None:
+    demo_ids: set[int] = session.info.setdefault(_BUMP_KEY, set())
+    frame_ids: set[int] = set()
+    for obj in (*session.new, *session.dirty, *session.deleted):
+        if obj in session.dirty and not session.is_modified(obj, include_collections=False):
+            continue
+        if isinstance(obj, Frame):
+            if obj.demo_id is not None:
+                demo_ids.add(obj.demo_id)
+        elif isinstance(obj, Mask):
+            fid = obj.frame_id if obj.frame_id is not None else (obj.frame.id if obj.frame is not None else None)
+            if fid is not None:
+                frame_ids.add(fid)
+        elif isinstance(obj, Demo) and obj.id is not None and obj not in session.new and obj not in session.deleted:
+            demo_ids.add(obj.id)
+    if frame_ids:
+        # on the connection: a session query here would autoflush (recursively)
+        rows = session.connection().execute(select(Frame.demo_id).where(Frame.id.in_(frame_ids)))
+        demo_ids.update(r[0] for r in rows)
+
+
+@event.listens_for(Session, "after_flush_postexec")
+def _bump_demo_versions(session: Session, _flush: UOWTransaction) -> None:
+    demo_ids = session.info.pop(_BUMP_KEY, None)
+    if not demo_ids:
+        return
+    session.connection().execute(update(Demo).where(Demo.id.in_(demo_ids)).values(version=Demo.version + 1))
+    for obj in list(session.identity_map.values()):
+        if isinstance(obj, Demo) and obj.id in demo_ids:
+            session.expire(obj, ["version"])
+
+
+@event.listens_for(Session, "after_soft_rollback")
+def _forget_changed_demos(session: Session, _previous: object) -> None:
+    session.info.pop(_BUMP_KEY, None)

@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 
 from server.errors import Unauthorized
 from server.jobs.base import JobBackend
+from server.services.cache import BodyCache
 from server.settings import Settings
 from storage.blobs import BlobStore
 from storage.db import Database
@@ -46,6 +47,7 @@ class AppState:
     db: Database
     blobs: BlobStore
     backend: JobBackend
+    cache: BodyCache
     viewer_url: str | None = None
 
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
 from sqlalchemy.orm import Session
 
 from ditto_core.errors import DittoError, InvalidRecording
@@ -17,6 +17,7 @@ from ditto_core.recording import MaskKind, Recording
 from server import schemas
 from server.errors import Conflict, NotFound
 from server.services import media
+from server.services.cache import BodyCache, Cached, etag_of
 from server.services.lookup import get_or_404
 from server.services.uploads import (
     SavedUpload,
@@ -28,7 +29,7 @@ from server.services.uploads import (
     safe_extract,
 )
 from server.settings import Settings
-from storage.blobs import BlobStore
+from storage.blobs import BlobNotFound, BlobStore
 from storage.db import Database
 from storage.gc import schedule_gc
 from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource, utcnow
@@ -42,6 +43,8 @@ __all__ = [
     "get_demo",
     "list_demos",
     "demo_public",
+    "demo_json",
+    "frame_thumbnail",
     "update_demo",
     "delete_demo",
     "frames_public",
@@ -335,6 +338,54 @@ def demo_public(session: Session, demo: Demo) -> schemas.DemoPublic:
         mask_counts={k.value: int(counts.get(k.value, 0)) for k in MaskKind},
         created_at=demo.created_at,
     )
+
+
+_DEMO_KEY_SQL = "SELECT created_at, version FROM demos WHERE id = :id"
+_THUMB_SQL = 'SELECT thumb_sha FROM frames WHERE demo_id = :demo_id AND "index" = :index'
+
+
+def demo_json(db: Database, cache: BodyCache, demo_id: int) -> Cached:
+    """``GET /demos/{id}``'s JSON body and ETag; one single-row query when the body is cached.
+
+    The cache key ``(id, created_at, version)`` is read fresh on every call, so a change committed by
+    any process is served immediately (``Demo.version`` is bumped with it). On a miss the key is read
+    before the body, in the same transaction: a cached body is never older than its key.
+    """
+    key_row = db.fetch_one(_DEMO_KEY_SQL, {"id": demo_id})
+    if key_row is None:
+        raise NotFound(f"demo {demo_id} not found")
+    hit = cache.get(("demo", demo_id, *key_row))
+    if hit is not None:
+        return hit
+    with db.read() as s:
+        # the key as the fast path sees it (raw column values), then the body, in one transaction
+        now = s.execute(text(_DEMO_KEY_SQL), {"id": demo_id}).first()
+        if now is None:
+            raise NotFound(f"demo {demo_id} not found")
+        body = demo_public(s, get_demo(s, demo_id)).model_dump_json().encode()
+    item = Cached(body=body, etag=etag_of(body))
+    cache.put(("demo", demo_id, *tuple(now)), item)
+    return item
+
+
+def frame_thumbnail(db: Database, blobs: BlobStore, cache: BodyCache, demo_id: int, index: int) -> Cached:
+    """A frame's JPEG thumbnail; cached by its content digest (immutable), looked up fresh each time."""
+    row = db.fetch_one(_THUMB_SQL, {"demo_id": demo_id, "index": index})
+    if row is None:
+        with db.read() as s:
+            get_frame(s, demo_id, index)  # raises the 404 that says what is missing
+        raise NotFound(f"frame {index} of demo {demo_id} not found")  # deleted in between
+    sha = str(row[0])
+    hit = cache.get(("blob", sha))
+    if hit is not None:
+        return hit
+    try:
+        data = blobs.read(sha)
+    except BlobNotFound:
+        raise NotFound(f"blob {sha[:12]}… is missing from the blob store") from None
+    item = Cached(body=data, etag=f'"{sha}"')
+    cache.put(("blob", sha), item)
+    return item
 
 
 def list_demos(session: Session, *, offset: int = 0, limit: int = 100) -> list[schemas.DemoPublic]:

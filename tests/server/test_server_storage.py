@@ -63,7 +63,7 @@ def test_sqlite_is_configured_and_migrated(tmp_path: Path) -> None:
     with db.read() as s:
         assert s.execute(text("PRAGMA journal_mode")).scalar() == "wal"
         assert s.execute(text("PRAGMA foreign_keys")).scalar() == 1
-        assert s.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0001"
+        assert s.execute(text("SELECT version_num FROM alembic_version")).scalar() == "0002"
     tables = set(inspect(db.engine).get_table_names())
     assert {"demos", "frames", "masks", "trajectories", "live_scenes", "warp_results", "runs", "jobs"} <= tables
     with pytest.raises(IntegrityError), db.write() as s:  # foreign keys are enforced

@@ -5,9 +5,13 @@ from __future__ import annotations
 from fastapi import Request, Response
 
 from server.errors import NotFound
+from server.services.cache import Cached, etag_matches
 from storage.blobs import BlobNotFound, BlobStore
 
-__all__ = ["blob_response", "IMAGE_RESPONSES"]
+__all__ = ["blob_response", "cached_response", "IMAGE_RESPONSES", "IMMUTABLE", "REVALIDATE"]
+
+IMMUTABLE = "private, max-age=86400, immutable"  # content-addressed: the URL's bytes never change
+REVALIDATE = "no-cache"  # may change: the client revalidates with If-None-Match (304 when unchanged)
 
 IMAGE_RESPONSES: dict[int | str, dict[str, object]] = {
     200: {"content": {"image/png": {}, "image/jpeg": {}}, "description": "the image"},
@@ -25,12 +29,20 @@ def blob_response(
     headers: dict[str, str] | None = None,
 ) -> Response:
     etag = f'"{sha}"'
-    cache = "private, max-age=86400, immutable" if immutable else "no-cache"
+    cache = IMMUTABLE if immutable else REVALIDATE
     hdrs = {"ETag": etag, "Cache-Control": cache, **(headers or {})}
-    if request.headers.get("if-none-match") == etag:
+    if etag_matches(request.headers.get("if-none-match"), etag):
         return Response(status_code=304, headers=hdrs)
     try:
         data = blobs.read(sha)
     except BlobNotFound:
         raise NotFound(f"blob {sha[:12]}… is missing from the blob store") from None
     return Response(content=data, media_type=media_type, headers=hdrs)
+
+
+def cached_response(request: Request, item: Cached, media_type: str, cache_control: str) -> Response:
+    """A pre-serialised body with its ETag; 304 without a body when ``If-None-Match`` matches."""
+    hdrs = {"ETag": item.etag, "Cache-Control": cache_control}
+    if etag_matches(request.headers.get("if-none-match"), item.etag):
+        return Response(status_code=304, headers=hdrs)
+    return Response(content=item.body, media_type=media_type, headers=hdrs)

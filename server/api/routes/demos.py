@@ -9,7 +9,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from server import schemas
 from server.api.deps import BackendDep, BlobsDep, Id, Index, Limit, Offset, ReadSessionDep, SessionDep, StateDep
-from server.api.routes._blobs import IMAGE_RESPONSES, blob_response
+from server.api.routes._blobs import IMAGE_RESPONSES, IMMUTABLE, REVALIDATE, blob_response, cached_response
 from server.errors import PayloadTooLarge, RequestInvalid, UnsupportedMediaType
 from server.services import demos as svc
 from server.services import jobs as jobs_svc
@@ -73,9 +73,10 @@ def list_demos(session: SessionDep, offset: Offset = 0, limit: Limit = 100) -> l
     return svc.list_demos(session, offset=max(offset, 0), limit=min(max(limit, 1), 1000))
 
 
-@router.get("/{demo_id}", response_model=schemas.DemoPublic)
-async def get_demo(demo_id: Id, session: ReadSessionDep) -> schemas.DemoPublic:
-    return svc.demo_public(session, svc.get_demo(session, demo_id))
+@router.get("/{demo_id}", response_model=schemas.DemoPublic, responses={304: {"description": "not modified (ETag)"}})
+async def get_demo(demo_id: Id, request: Request, state: StateDep) -> Response:
+    """The demo; pre-serialised and cached until it (or a frame or mask of it) changes; ``ETag``, 304."""
+    return cached_response(request, svc.demo_json(state.db, state.cache, demo_id), "application/json", REVALIDATE)
 
 
 @router.patch("/{demo_id}", response_model=schemas.DemoPublic)
@@ -109,10 +110,9 @@ async def frame_depth(
 
 
 @router.get("/{demo_id}/frames/{index}/thumbnail", response_class=Response, responses=IMAGE_RESPONSES)  # type: ignore[arg-type]
-async def frame_thumbnail(
-    demo_id: Id, index: Index, request: Request, session: ReadSessionDep, blobs: BlobsDep
-) -> Response:
-    return blob_response(request, blobs, svc.get_frame(session, demo_id, index).thumb_sha, "image/jpeg")
+async def frame_thumbnail(demo_id: Id, index: Index, request: Request, state: StateDep) -> Response:
+    item = svc.frame_thumbnail(state.db, state.blobs, state.cache, demo_id, index)
+    return cached_response(request, item, "image/jpeg", IMMUTABLE)
 
 
 @router.patch("/{demo_id}/frames/{index}", response_model=schemas.FramePublic)
