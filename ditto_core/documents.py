@@ -145,6 +145,11 @@ class WarpedDocument(BaseModel):
     object_match: dict[str, float] = Field(default_factory=dict, description="correspondences/inliers/rmse")
     secondary_match: dict[str, float] | None = None
     object_box_live: list[int] | None = Field(default=None, description="x0, y0, x1, y1 in the live image")
+    match_source: dict[str, str] = Field(
+        default_factory=dict,
+        description="per object kind ('object', 'secondary'), the path that produced its demo->live transform: "
+        "'matcher' (feature matches + RANSAC), 'registration' (tabletop registration) or 'matcher+registration'",
+    )
     intrinsics: IntrinsicsDoc
     warnings: list[str] = Field(default_factory=list)
     timings: dict[str, float] = Field(default_factory=dict, description="seconds per stage")

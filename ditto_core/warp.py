@@ -15,7 +15,7 @@ import dataclasses
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -24,8 +24,16 @@ from ditto_core.documents import IntrinsicsDoc, TrajDocument, WarpedDocument, as
 from ditto_core.errors import InvalidConfig, InvalidRecording, TrackingFailed, WarpFailed
 from ditto_core.mixing import MIXING_NAMES, blend_poses, mixing_weights
 from ditto_core.recording import MaskKind, Recording
-from ditto_core.rigid import RigidFit, refine_icp
-from ditto_core.trajectory import Progress, estimate_motion
+from ditto_core.registration import (
+    Registration,
+    RegistrationConfig,
+    TableView,
+    prepare_view,
+    register_on_table,
+    score_transform,
+)
+from ditto_core.rigid import RigidFit, fit_rigid_ransac, refine_icp
+from ditto_core.trajectory import Progress, lift_correspondences
 
 __all__ = ["WarpConfig", "method_spec", "matcher_options", "estimate_demo_to_live", "warp_trajectory"]
 
@@ -63,11 +71,19 @@ class WarpConfig:
     # num_threads; None keeps the method's default. One thread: on this 2-core machine shared with other jobs
     # the synthetic warp took 0.64 s (median of 5) with 1 thread and 13 s with 2 (OpenMP spin-waiting).
     num_threads: int | None = 1
+    # Tabletop registration (ditto_core.registration) when the matcher is not convincing: "fallback" (default)
+    # keeps the matcher's fit when it has >= warn_inliers inliers and the registration's geometric check
+    # accepts it, otherwise registers the object on the table (seeded with the matcher's fit) and takes the
+    # better-scoring accepted transform; "always" runs the registration every time; "off" is matcher only.
+    registration: Literal["off", "fallback", "always"] = "fallback"
+    registration_config: RegistrationConfig = field(default_factory=RegistrationConfig)
     seed: int = 0
 
     def __post_init__(self) -> None:
         if self.mixing not in MIXING_NAMES:
             raise InvalidConfig(f"unknown mixing {self.mixing!r}; valid options are {', '.join(MIXING_NAMES)}")
+        if self.registration not in ("off", "fallback", "always"):
+            raise InvalidConfig(f"unknown registration {self.registration!r}; valid options are off, fallback, always")
         if not self.ransac_threshold > 0:
             raise InvalidConfig(f"ransac_threshold must be > 0 metres, got {self.ransac_threshold!r}")
 
@@ -100,6 +116,70 @@ def matcher_options(config: WarpConfig) -> dict[str, Any]:
     return opts
 
 
+@dataclass(frozen=True)
+class _Match:
+    """One matcher attempt: the RANSAC fit (None when it failed), lifted pairs (demo camera, live camera),
+    the live box around the inliers, seconds, and why it is not usable (empty when it is)."""
+
+    fit: RigidFit | None
+    n: int
+    pairs: tuple[np.ndarray, np.ndarray] | None
+    box: list[int] | None
+    seconds: float
+    problem: str
+
+
+def _match(
+    method: CorrespondenceMethod,
+    demo: Recording,
+    demo_frame: int,
+    kind: MaskKind,
+    live: Recording,
+    live_frame: int,
+    config: WarpConfig,
+    *,
+    seed: int = 0,
+) -> _Match:
+    t0 = time.perf_counter()
+    mask = demo.require_mask(kind, demo_frame)
+    where = f"{kind.value}: demo frame {demo_frame} -> live frame {live_frame}"
+    corr = method(demo.rgb(demo_frame), live.rgb(live_frame), mask)
+    pa, pb = lift_correspondences(
+        corr, demo.depth(demo_frame), live.depth(live_frame), demo.intrinsics, live.intrinsics
+    )
+    ok = np.isfinite(pa[:, 0])
+    pa, pb, uv_b = pa[ok], pb[ok], corr.points_b[ok]
+    n = int(pa.shape[0])
+    if n < 3:
+        msg = f"{where}: only {n} correspondences with valid depth on both sides ({len(corr)} matched)"
+        return _Match(None, n, (pa, pb), None, time.perf_counter() - t0, msg)
+    try:
+        fit = fit_rigid_ransac(
+            pa, pb, threshold=config.ransac_threshold, max_iterations=config.ransac_iterations, seed=seed
+        )
+    except TrackingFailed as exc:
+        return _Match(None, n, (pa, pb), None, time.perf_counter() - t0, f"{where}: {exc}")
+    problem = ""
+    if fit.num_inliers < config.min_inliers:
+        problem = (
+            f"{where}: only {fit.num_inliers} inliers of {n} correspondences (minimum {config.min_inliers}); "
+            f"is the {kind.value} visible in the live image? Try another method or --detect"
+        )
+    elif config.icp_refine:
+        from ditto_core.camera import lift_depth
+
+        src, _ = lift_depth(demo.depth(demo_frame), demo.intrinsics, mask)
+        dst, _ = lift_depth(live.depth(live_frame), live.intrinsics)
+        fit = refine_icp(src, dst, fit.T_b_a, max_distance=config.icp_max_distance)
+    box = None
+    inlier_uv = uv_b[fit.inliers[: uv_b.shape[0]]] if fit.inliers.shape[0] == uv_b.shape[0] else uv_b[:0]
+    if inlier_uv.shape[0]:
+        x0, y0 = np.floor(inlier_uv.min(axis=0)).astype(int)
+        x1, y1 = np.ceil(inlier_uv.max(axis=0)).astype(int)
+        box = [int(x0), int(y0), int(x1), int(y1)]
+    return _Match(fit, n, (pa, pb), box, time.perf_counter() - t0, problem)
+
+
 def estimate_demo_to_live(
     method: CorrespondenceMethod,
     demo: Recording,
@@ -111,7 +191,8 @@ def estimate_demo_to_live(
     *,
     seed: int = 0,
 ) -> tuple[RigidFit, int, list[int] | None, float]:
-    """``T_live_demo`` of one object from the demo frame's ``kind`` mask to the live frame.
+    """``T_live_demo`` of one object from the demo frame's ``kind`` mask to the live frame, by the matcher
+    alone (RANSAC + SVD on the lifted matches; :func:`warp_trajectory` adds the tabletop registration).
 
     Returns:
         (fit with ``T_b_a`` = ``T_live_demo``, lifted pairs, live box [x0, y0, x1, y1] around the inlier matches,
@@ -121,44 +202,10 @@ def estimate_demo_to_live(
         InvalidRecording: no (or an empty) ``kind`` mask on the demo frame.
         WarpFailed: too few correspondences or inliers.
     """
-    t0 = time.perf_counter()
-    mask = demo.require_mask(kind, demo_frame)
-    try:
-        fit, n, _, inlier_uv = estimate_motion(
-            method,
-            demo.rgb(demo_frame),
-            demo.depth(demo_frame),
-            mask,
-            live.rgb(live_frame),
-            live.depth(live_frame),
-            demo.intrinsics,
-            live.intrinsics,
-            threshold=config.ransac_threshold,
-            iterations=config.ransac_iterations,
-            max_correspondences=None,
-            crop_margin=None,
-            seed=seed,
-        )
-    except TrackingFailed as exc:
-        raise WarpFailed(f"{kind.value}: demo frame {demo_frame} -> live frame {live_frame}: {exc}") from exc
-    if fit.num_inliers < config.min_inliers:
-        raise WarpFailed(
-            f"{kind.value}: demo frame {demo_frame} -> live frame {live_frame}: only {fit.num_inliers} inliers of "
-            f"{n} correspondences (minimum {config.min_inliers}); is the {kind.value} visible in the live image? "
-            "Try another method or --detect"
-        )
-    if config.icp_refine:
-        from ditto_core.camera import lift_depth
-
-        src, _ = lift_depth(demo.depth(demo_frame), demo.intrinsics, mask)
-        dst, _ = lift_depth(live.depth(live_frame), live.intrinsics)
-        fit = refine_icp(src, dst, fit.T_b_a, max_distance=config.icp_max_distance)
-    box = None
-    if inlier_uv.shape[0]:
-        x0, y0 = np.floor(inlier_uv.min(axis=0)).astype(int)
-        x1, y1 = np.ceil(inlier_uv.max(axis=0)).astype(int)
-        box = [int(x0), int(y0), int(x1), int(y1)]
-    return fit, n, box, time.perf_counter() - t0
+    m = _match(method, demo, demo_frame, kind, live, live_frame, config, seed=seed)
+    if m.fit is None or m.problem:
+        raise WarpFailed(m.problem)
+    return m.fit, m.n, m.box, m.seconds
 
 
 def _unrotated(matcher: CorrespondenceMethod) -> CorrespondenceMethod | None:
@@ -175,13 +222,33 @@ def _unrotated(matcher: CorrespondenceMethod) -> CorrespondenceMethod | None:
         return None
 
 
-def _match_report(fit: RigidFit, n: int) -> dict[str, float]:
-    return {
+def _match_report(
+    fit: RigidFit, n: int, reg: Registration | None = None, matcher: RigidFit | None = None
+) -> dict[str, float]:
+    out = {
         "correspondences": float(n),
         "inliers": float(fit.num_inliers),
         "inlier_ratio": fit.num_inliers / max(1, n),
         "rmse": float(fit.rmse),
     }
+    if matcher is not None and matcher is not fit:
+        out["matcher_inliers"] = float(matcher.num_inliers)
+    if reg is not None:
+        out.update(
+            confidence=reg.confidence, fitness=reg.fitness, violation=reg.violation, coverage=reg.coverage,
+            photometric=reg.photometric, feature_agreement=float(reg.features), score=reg.score, margin=reg.margin,
+            ambiguous=float(reg.ambiguous), hypotheses=float(reg.hypotheses), registration_s=reg.seconds,
+        )  # fmt: skip
+    return out
+
+
+def _describe(reg: Registration | None) -> str:
+    if reg is None:
+        return "the tabletop registration found no candidate on the live table"
+    return (
+        f"the tabletop registration is not convincing (fitness {reg.fitness:.2f}, free-space violation "
+        f"{reg.violation:.2f}, coverage {reg.coverage:.2f}, photometric {reg.photometric:.2f})"
+    )
 
 
 def warp_trajectory(
@@ -233,31 +300,119 @@ def warp_trajectory(
     # first and fall back to the full search only when it gives fewer than warn_inliers inliers.
     cheap = _unrotated(matcher) if cfg.cheap_first else None
 
-    def match(kind: MaskKind, seed: int) -> tuple[RigidFit, int, list[int] | None, float]:
-        assert matcher is not None
-        if cheap is not None:
+    views: dict[str, TableView] = {}
+    view_problem: list[str] = []
+
+    def table_views() -> tuple[TableView, TableView] | None:
+        """The demo start image and the live image prepared for registration (once per warp)."""
+        if not views and not view_problem:
+            from ditto_core.errors import DittoError
+
+            t0 = time.perf_counter()
             try:
-                res = estimate_demo_to_live(cheap, demo, start, kind, live, live_frame, cfg, seed=seed)
-                if res[0].num_inliers >= cfg.warn_inliers:
-                    return res
+                views["demo"] = prepare_view(
+                    demo.rgb(start), demo.depth(start), demo.intrinsics, segments=False, config=cfg.registration_config
+                )
+                views["live"] = prepare_view(
+                    live.rgb(live_frame), live.depth(live_frame), live.intrinsics, segments=True,
+                    config=cfg.registration_config,
+                )  # fmt: skip
+            except DittoError as exc:
+                view_problem.append(f"no table plane for the registration: {exc}")
+            timings["registration_setup"] = time.perf_counter() - t0
+        return (views["demo"], views["live"]) if views else None
+
+    Result = tuple[RigidFit, int, list[int] | None, dict[str, float], str]
+
+    def transfer(kind: MaskKind, seed: int) -> Result:
+        """(fit, correspondences, live box, match report, source) of one object; raises WarpFailed.
+
+        With a cheap matcher (XFeat without its rotation search) it runs first; the full matcher runs only
+        when neither the cheap matches nor the registration seeded with them are convincing."""
+        assert matcher is not None
+        t0 = time.perf_counter()
+        attempts = [cheap, matcher] if cheap is not None else [matcher]
+        for i, method in enumerate(attempts):
+            m = _match(method, demo, start, kind, live, live_frame, cfg, seed=seed)
+            try:
+                return resolve(kind, m, final=i == len(attempts) - 1)
             except WarpFailed:
-                pass
-        return estimate_demo_to_live(matcher, demo, start, kind, live, live_frame, cfg, seed=seed)
+                if i == len(attempts) - 1:
+                    raise
+            finally:
+                timings[f"{kind.value}_match"] = time.perf_counter() - t0
+        raise AssertionError("unreachable")
+
+    def resolve(kind: MaskKind, m: _Match, *, final: bool) -> Result:
+        """Decide between the matcher's fit and the tabletop registration (WarpFailed: neither convinces)."""
+        usable = m.fit is not None and not m.problem
+        if cfg.registration == "off":
+            if not final and (m.fit is None or m.problem or m.fit.num_inliers < cfg.warn_inliers):
+                raise WarpFailed(m.problem or "weak")  # try the full matcher
+            if m.fit is None or m.problem:
+                raise WarpFailed(m.problem)
+            return m.fit, m.n, m.box, _match_report(m.fit, m.n), "matcher"
+        t0 = time.perf_counter()
+        tv = table_views()
+        mask = demo.require_mask(kind, start)
+        check: Registration | None = None
+        reg: Registration | None = None
+        if tv is not None and usable and m.fit is not None:
+            check = score_transform(tv[0], mask, tv[1], m.fit.T_b_a, pairs=m.pairs, config=cfg.registration_config)
+        strong = usable and m.fit is not None and m.fit.num_inliers >= cfg.warn_inliers
+        if tv is not None and not (cfg.registration == "fallback" and strong and check is not None and check.accepted):
+            seeds = [m.fit.T_b_a] if m.fit is not None else []
+            reg = register_on_table(tv[0], mask, tv[1], seeds=seeds, pairs=m.pairs, config=cfg.registration_config)
+        timings[f"{kind.value}_registration"] = (
+            timings.get(f"{kind.value}_registration", 0.0) + time.perf_counter() - t0
+        )
+        matcher_wins = (
+            reg is None
+            or not reg.accepted
+            or (check is not None and reg.score <= check.score + cfg.registration_config.ambiguity)
+        )
+        if usable and m.fit is not None and check is not None and check.accepted and matcher_wins:
+            source = "matcher" if reg is None else "matcher+registration"
+            return m.fit, m.n, m.box, _match_report(m.fit, m.n, check), source
+        if reg is not None and reg.accepted:
+            if reg.ambiguous:
+                warns.append(
+                    f"{kind.value}: the registration's yaw is ambiguous (a symmetric object without telling texture);"
+                    " the smallest rotation was taken"
+                )
+            if m.problem or m.fit is None:
+                warns.append(f"{kind.value}: transform from the tabletop registration ({m.problem or 'no matches'})")
+            rep = _match_report(reg.to_fit(), m.n, reg, m.fit)
+            return reg.to_fit(), m.n, reg.box, rep, "registration"
+        if not final:
+            raise WarpFailed("not convincing yet")  # try the full matcher
+        if strong and m.fit is not None:
+            # enough matches but no geometric confirmation (e.g. no table in view): the matcher, as before
+            if tv is not None:
+                warns.append(f"{kind.value}: {_describe(reg)}; keeping the matcher's {m.fit.num_inliers} inliers")
+            return m.fit, m.n, m.box, _match_report(m.fit, m.n, check), "matcher"
+        if usable and m.fit is not None and tv is None:
+            return m.fit, m.n, m.box, _match_report(m.fit, m.n), "matcher"
+        why = view_problem[0] if tv is None else _describe(reg)
+        head = m.problem or (
+            f"{kind.value}: the matcher's {m.fit.num_inliers if m.fit else 0} inliers disagree with the live depth"
+        )
+        raise WarpFailed(f"{head}; {why}")
 
     report(0.1, "matching the object")
-    fit_o, n_o, box_o, dt = match(MaskKind.OBJECT, cfg.seed)
-    timings["object_match"] = dt
+    fit_o, n_o, box_o, rep_o, src_o = transfer(MaskKind.OBJECT, cfg.seed)
     T_lo = fit_o.T_b_a
-    if fit_o.num_inliers < cfg.warn_inliers:
+    sources = {MaskKind.OBJECT.value: src_o}
+    if src_o != "registration" and fit_o.num_inliers < cfg.warn_inliers:
         warns.append(f"object: only {fit_o.num_inliers} inliers of {n_o} matches; the transfer may be inaccurate")
 
     fit_s: RigidFit | None = None
-    n_s = 0
+    rep_s: dict[str, float] | None = None
     if traj.has_secondary:
         report(0.5, "matching the secondary object")
-        fit_s, n_s, _, dt = match(MaskKind.SECONDARY, cfg.seed + 1)
-        timings["secondary_match"] = dt
-        if fit_s.num_inliers < cfg.warn_inliers:
+        fit_s, n_s, _, rep_s, src_s = transfer(MaskKind.SECONDARY, cfg.seed + 1)
+        sources[MaskKind.SECONDARY.value] = src_s
+        if src_s != "registration" and fit_s.num_inliers < cfg.warn_inliers:
             warns.append(
                 f"secondary: only {fit_s.num_inliers} inliers of {n_s} matches; the transfer may be inaccurate"
             )
@@ -296,9 +451,10 @@ def warp_trajectory(
         hand_cam=hand_cam,
         method=method_name,
         detect=cfg.detect or method_name.endswith("+detect"),
-        object_match=_match_report(fit_o, n_o),
-        secondary_match=None if fit_s is None else _match_report(fit_s, n_s),
+        object_match=rep_o,
+        secondary_match=rep_s,
         object_box_live=box_o,
+        match_source=sources,
         intrinsics=IntrinsicsDoc(**live.intrinsics.to_dict()),  # type: ignore[arg-type]
         warnings=warns,
         timings=timings,

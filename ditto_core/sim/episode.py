@@ -19,10 +19,11 @@ from ditto_core.sim.run import RunConfig, run_on_robot
 
 __all__ = ["run_episode", "DEFAULT_WARP_METHODS"]
 
-# Demo -> live matching for simulated runs, tried in order until one warps: XFeat after re-detection (the
-# paper's CNOS step; on the small rendered objects plain XFeat often finds fewer than the 12 inliers the
-# warp needs), then plain XFeat (when the detector's box misses the object).
-DEFAULT_WARP_METHODS = ("xfeat+detect", "xfeat")
+# Demo -> live matching for simulated runs, tried in order until one warps. Each goes through the warp's
+# tabletop registration (WarpConfig.registration, the API's default), which transfers the small rendered
+# objects where XFeat finds 1-13 matches: plain XFeat first (cheapest; its matches seed and support the
+# registration), then XFeat after re-detection (the paper's CNOS step) when that is not convincing.
+DEFAULT_WARP_METHODS = ("xfeat", "xfeat+detect")
 
 Progress = Callable[[float, str], None]
 

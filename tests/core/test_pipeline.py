@@ -160,7 +160,8 @@ def test_warp_fails_clearly_without_matches() -> None:
     doc = extract_trajectory(seq.recording, ExtractConfig(frames=3))
     live = make_live_scene(seq)
     with pytest.raises(WarpFailed, match=r"object: demo frame 0 -> live frame 0: only 0 correspondences"):
-        warp_trajectory(doc, seq.recording, live.recording, matcher=_Nothing())
+        # the matcher alone (the tabletop registration would transfer it: tests/core/test_warp_registration.py)
+        warp_trajectory(doc, seq.recording, live.recording, WarpConfig(registration="off"), matcher=_Nothing())
 
 
 def test_sample_frames_rules() -> None:

@@ -1,0 +1,651 @@
+"""Demo->live registration of one object on the table, without relying on many feature matches.
+
+Between a demonstration and a live view, an object standing on a table moves mainly by a translation on the
+table plane and a rotation about its normal (the *tabletop prior*). With the table plane fitted in both views
+(:mod:`ditto_core.segment.tabletop`), the demo->live transform has three free parameters (in-plane shift, yaw):
+
+1. **Candidates**: the segments standing on the live table (``segment_tabletop``), ranked by appearance (the
+   Bhattacharyya coefficient of hue/saturation histograms, demo mask vs segment) and size (height above the
+   table, horizontal extent); plus the places that hypotheses from a feature matcher point to.
+2. **Hypotheses**: per candidate, ``yaw_hypotheses`` yaws about the plane normal (and each seed transform,
+   e.g. the matcher's RANSAC fit, projected onto the prior), refined together by a batched 3-DoF
+   point-to-plane ICP (vectorised; live normals from open3d) of the demo object's lifted cloud onto the live
+   points above the table near the candidate.
+3. **Scores**: *geometric* -- projecting the moved demo points into the live depth image: the fraction that
+   lands on the observed surface (``fitness``), the fraction that would float in observed free space
+   (``violation``), and the fraction of the candidate's live points explained (``coverage``); *photometric*
+   -- normalised cross-correlation of the demo's and the live image's grey values and high-pass
+   (difference-of-Gaussians) values at the consistent points, which resolves the yaw of a textured
+   symmetric object (a can's label); *features* -- matcher correspondences the hypothesis agrees with.
+   Hypotheses scoring within ``ambiguity`` of the best are tied (a symmetric, untextured object): the
+   smallest rotation wins and the result says it was ambiguous.
+
+The caller (:mod:`ditto_core.warp`) decides from ``fitness``/``violation``/``coverage`` (``accepted``)
+whether the result is convincing; nothing is returned silently as a guess.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ditto_core.camera import Intrinsics, lift_depth, project_points
+from ditto_core.rigid import RigidFit, rotation_angle, transform_points
+from ditto_core.segment.tabletop import Plane, Segment, TabletopConfig, fit_table_plane, segment_tabletop
+
+__all__ = ["RegistrationConfig", "TableView", "Registration", "prepare_view", "register_on_table"]
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """Options of :func:`register_on_table`."""
+
+    # Yaw hypotheses per candidate, evenly spaced over 360 deg (plus every seed transform).
+    yaw_hypotheses: int = 24
+    # Live segments tried, best appearance/size first (plus the seeds' locations).
+    max_candidates: int = 3
+    # Demo object points used (random subset; the cloud of a 640x480 view has thousands).
+    max_source_points: int = 400
+    icp_source_points: int = 200
+    max_target_points: int = 2500
+    coverage_points: int = 800
+    # Batched ICP: iterations and the correspondence distance schedule (m), coarse to fine.
+    icp_iterations: int = 10
+    icp_distances: tuple[float, ...] = (0.03, 0.015, 0.008)
+    # Live points this far (m) beyond the demo object's horizontal radius around a candidate are ignored.
+    search_margin: float = 0.04
+    # A moved point agrees with the live depth within consistency + consistency_z2 * z^2 metres.
+    consistency: float = 0.006
+    consistency_z2: float = 0.006
+    # Score = fitness - violation_weight * violation + coverage_weight * coverage
+    #         + photometric_weight * NCC + feature_weight * min(1, agreeing matches / 12).
+    violation_weight: float = 2.0
+    coverage_weight: float = 0.5
+    photometric_weight: float = 0.6
+    feature_weight: float = 0.3
+    # Local refinement of the best refine_top distinct hypotheses: a grid of (2 refine_grid + 1)^2 in-plane
+    # shifts (refine_shift m apart, then 1/2 and 1/4 of that) x 7 yaws (0.02 rad apart, then 0.01, 0.005),
+    # scored geometrically and photometrically.
+    refine_top: int = 3
+    refine_grid: int = 3
+    refine_shift: float = 0.003
+    # Hypotheses within this score of the best are tied: the one with the smallest rotation wins.
+    ambiguity: float = 0.02
+    # A convincing result: fitness, coverage at least, violation at most these.
+    min_fitness: float = 0.6
+    min_coverage: float = 0.35
+    max_violation: float = 0.12
+    # Points closer than this (m) to the table plane are the table, not the object.
+    table_clearance: float = 0.004
+    tabletop: TabletopConfig = field(default_factory=TabletopConfig)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class TableView:
+    """One RGB-D image prepared for registration.
+
+    Attributes:
+        rgb: (H, W, 3) uint8; depth: (H, W) float32 metres (NaN invalid); K: intrinsics.
+        plane: the table plane (camera frame); E: (3, 3) plane frame axes as columns (e1, e2, normal) and
+            origin (3,) the foot of the camera centre on the plane: ``q = E^T (p - origin)``.
+        gray, highpass: (H, W) float32 grey levels and their difference of Gaussians (illumination-robust).
+        segments: the segments standing on the table (live view only; empty for a demo view).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    K: Intrinsics
+    plane: Plane
+    E: np.ndarray
+    origin: np.ndarray
+    gray: np.ndarray
+    highpass: np.ndarray
+    segments: list[Segment]
+
+
+@dataclass(frozen=True)
+class Registration:
+    """Result of :func:`register_on_table`.
+
+    Attributes:
+        T_b_a: (4, 4) demo camera -> live camera (``T_live_demo``), metres.
+        fitness: fraction of the moved, front-facing demo points that land on the live surface.
+        violation: fraction that would float in front of the live surface (observed free space).
+        coverage: fraction of the candidate's live points within 1 cm of the moved demo points.
+        photometric: NCC of grey and high-pass values at the consistent points (-1..1).
+        features: matcher correspondences within 1 cm under the transform.
+        score: the combined score; margin: its lead over the best hypothesis at another place or yaw
+            (> 30 deg apart) that is not tied.
+        ambiguous: several clearly different hypotheses scored within ``ambiguity`` of the best.
+        accepted: fitness, violation and coverage pass the configured limits.
+        inliers: (N,) bool, consistent demo points (of the subset used); rmse: their point-to-surface RMSE, m.
+        box: [x0, y0, x1, y1] of the moved demo points in the live image.
+        hypotheses: how many hypotheses were refined; seconds: wall time.
+    """
+
+    T_b_a: np.ndarray
+    fitness: float
+    violation: float
+    coverage: float
+    photometric: float
+    features: int
+    score: float
+    margin: float
+    ambiguous: bool
+    accepted: bool
+    inliers: np.ndarray
+    rmse: float
+    box: list[int] | None
+    hypotheses: int
+    seconds: float
+
+    @property
+    def confidence(self) -> float:
+        """0..1: how convincing the fit is (fitness less violations, scaled by coverage)."""
+        geo = self.fitness - 2.0 * self.violation
+        return float(np.clip(geo * min(1.0, self.coverage / 0.6), 0.0, 1.0))
+
+    def to_fit(self) -> RigidFit:
+        return RigidFit(T_b_a=self.T_b_a, inliers=self.inliers, rmse=self.rmse)
+
+
+def _plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
+    """Axes (columns e1, e2, n) with e1 along the camera x axis projected onto the plane, and the origin."""
+    n = plane.normal / np.linalg.norm(plane.normal)
+    x = np.array([1.0, 0.0, 0.0]) - n[0] * n
+    if np.linalg.norm(x) < 1e-6:
+        x = np.array([0.0, 1.0, 0.0]) - n[1] * n
+    e1 = x / np.linalg.norm(x)
+    e2 = np.cross(n, e1)
+    return np.stack([e1, e2, n], axis=1), -plane.offset * n
+
+
+def _highpass(gray: np.ndarray) -> np.ndarray:
+    return cv2.GaussianBlur(gray, (0, 0), 1.0) - cv2.GaussianBlur(gray, (0, 0), 4.0)
+
+
+def prepare_view(
+    rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, *, segments: bool, config: RegistrationConfig | None = None
+) -> TableView:
+    """Fit the table plane (and, with ``segments``, the segments standing on it) of one RGB-D image.
+
+    Raises:
+        SegmentationFailed: no table plane (too little valid depth).
+    """
+    cfg = config or RegistrationConfig()
+    d = np.asarray(depth, dtype=np.float32)
+    if d.ndim == 3:
+        d = d[..., 0]
+    if segments:
+        top = segment_tabletop(d, K, cfg.tabletop)
+        plane, segs = top.plane, top.segments
+    else:
+        plane, segs = fit_table_plane(d, K, cfg.tabletop), []
+    E, origin = _plane_frame(plane)
+    gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    return TableView(np.asarray(rgb), d, K, plane, E, origin, gray, _highpass(gray), segs)
+
+
+def _to_plane(view: TableView, p: np.ndarray) -> np.ndarray:
+    return np.einsum("ji,nj->ni", view.E, p - view.origin)
+
+
+def _hs_hist(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+    h = cv2.calcHist([hsv], [0, 1], mask.astype(np.uint8), [18, 8], [0, 180, 0, 256]).ravel()
+    return h / max(float(h.sum()), 1e-9)
+
+
+def _normals(points: np.ndarray, toward: np.ndarray) -> np.ndarray:
+    """(N, 3) unit normals (open3d, 12 neighbours), oriented toward the point ``toward``."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
+    n = np.asarray(pc.normals)
+    flip = np.einsum("ni,ni->n", n, toward - points) < 0
+    n[flip] *= -1
+    return n
+
+
+def _rz(theta: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.zeros((*np.shape(theta), 3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _yaw_shift(view_a: TableView, view_b: TableView, T: np.ndarray) -> tuple[float, np.ndarray]:
+    """A camera-a -> camera-b transform projected onto the tabletop prior: (yaw, in-plane shift (2,))."""
+    # plane-frame transform: q_b = E_b^T (T (E_a s + o_a) - o_b)
+    R = view_b.E.T @ T[:3, :3] @ view_a.E
+    t = view_b.E.T @ (T[:3, :3] @ view_a.origin + T[:3, 3] - view_b.origin)
+    return float(np.arctan2(R[1, 0] - R[0, 1], R[0, 0] + R[1, 1])), t[:2]
+
+
+def _camera_transform(view_a: TableView, view_b: TableView, yaw: float, shift: np.ndarray) -> np.ndarray:
+    """The camera-a -> camera-b (4, 4) transform of a plane-frame yaw and in-plane shift."""
+    A = np.eye(4)
+    A[:3, :3], A[:3, 3] = view_a.E.T, -view_a.E.T @ view_a.origin
+    M = np.eye(4)
+    M[:3, :3], M[:2, 3] = _rz(np.asarray(yaw)), shift
+    B = np.eye(4)
+    B[:3, :3], B[:3, 3] = view_b.E, view_b.origin
+    return B @ M @ A
+
+
+def _icp(
+    src: np.ndarray, src_n: np.ndarray, eye: np.ndarray, tree: object, tgt: np.ndarray, tgt_n: np.ndarray,
+    yaw: np.ndarray, shift: np.ndarray, cfg: RegistrationConfig, *, iterations: int | None = None,
+    distances: tuple[float, ...] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Batched 3-DoF (yaw, in-plane shift) point-to-plane ICP of H hypotheses; plane-frame coordinates.
+
+    src/src_n: (N, 3) demo points and normals; eye: (3,) the live camera centre; tgt/tgt_n: (M, 3) live points
+    and normals; yaw (H,), shift (H, 2). Only demo points facing the live camera under a hypothesis take part
+    (the demo saw sides the live camera may not). Every quantity is an (H, N) array (no per-hypothesis Python
+    loop); one KD-tree query per iteration for all hypotheses."""
+    yaw, shift = yaw.astype(np.float64).copy(), shift.astype(np.float64).copy()
+    H = yaw.shape[0]
+    sx, sy, sz = src[:, 0][None], src[:, 1][None], src[:, 2][None]
+    mx, my, mz = src_n[:, 0][None], src_n[:, 1][None], src_n[:, 2][None]
+    dists = distances or cfg.icp_distances
+    n_it = iterations or cfg.icp_iterations
+    per = max(1, n_it // len(dists))
+    for it in range(n_it):
+        dmax = dists[min(it // per, len(dists) - 1)]
+        co, si = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        qx = co * sx - si * sy + shift[:, :1]
+        qy = si * sx + co * sy + shift[:, 1:]
+        qz = np.broadcast_to(sz, qx.shape)
+        q = np.stack([qx, qy, qz], axis=-1).reshape(-1, 3)
+        d, idx = tree.query(q, k=1, distance_upper_bound=dmax)  # type: ignore[attr-defined]
+        facing = (co * mx - si * my) * (eye[0] - qx) + (si * mx + co * my) * (eye[1] - qy) + mz * (eye[2] - qz) > 0
+        ok = np.isfinite(d).reshape(qx.shape) & facing
+        idx = np.where(np.isfinite(d), idx, 0).reshape(qx.shape)
+        nx, ny, nz = tgt_n[idx, 0], tgt_n[idx, 1], tgt_n[idx, 2]
+        ex, ey, ez = qx - tgt[idx, 0], qy - tgt[idx, 1], qz - tgt[idx, 2]
+        cnt = np.maximum(ok.sum(1), 1)
+        cx, cy = (qx * ok).sum(1) / cnt, (qy * ok).sum(1) / cnt
+        dx, dy = qx - cx[:, None], qy - cy[:, None]
+        r = nx * ex + ny * ey + nz * ez
+        # residual Jacobian w.r.t. (yaw about the hypothesis centroid, shift x, shift y)
+        J = (ny * dx - nx * dy, nx, ny)
+        w = ok * np.minimum(1.0, 0.003 / np.maximum(np.abs(r), 1e-9))  # Huber, 3 mm
+        wp = 0.05 * ok  # a small point-to-point term keeps sliding along flat faces determined
+        Jp = ((-dy, dx), (np.ones_like(dx), 0.0), (0.0, np.ones_like(dx)))  # d(ex, ey)/d(params)
+        A = np.empty((H, 3, 3))
+        b = np.empty((H, 3))
+        for i in range(3):
+            b[:, i] = (w * J[i] * r).sum(1) + (wp * (Jp[i][0] * ex + Jp[i][1] * ey)).sum(1)
+            for j in range(i, 3):
+                a = (w * J[i] * J[j]).sum(1) + (wp * (Jp[i][0] * Jp[j][0] + Jp[i][1] * Jp[j][1])).sum(1)
+                A[:, i, j] = A[:, j, i] = a
+        A += 1e-6 * np.eye(3) * cnt[:, None, None]
+        delta = -np.linalg.solve(A, b[..., None])[..., 0]
+        delta[:, 0] = np.clip(delta[:, 0], -0.3, 0.3)
+        # q' = Rz(dth) (q - c) + c + dt  ->  yaw += dth, shift = Rz(dth) (shift - c) + c + dt
+        c2 = np.stack([cx, cy], axis=1)
+        Rd = _rz(delta[:, 0])[:, :2, :2]
+        shift = np.einsum("hij,hj->hi", Rd, shift - c2) + c2 + delta[:, 1:]
+        yaw = yaw + delta[:, 0]
+    return yaw, shift
+
+
+@dataclass(frozen=True)
+class _Model:
+    """The demo object: subsampled points (camera a and plane frame), front normals, pixels, grey values."""
+
+    cam: np.ndarray
+    plane: np.ndarray
+    normals: np.ndarray
+    plane_normals: np.ndarray
+    gray: np.ndarray
+    highpass: np.ndarray
+    hist: np.ndarray
+    height: float
+    radius: float
+
+
+def _model(view: TableView, mask: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator) -> _Model:
+    m = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if m.sum() < 30:
+        m = mask.astype(bool)
+    pts, uv = lift_depth(view.depth, view.K, m)
+    q = _to_plane(view, pts)
+    keep = q[:, 2] > cfg.table_clearance
+    if keep.sum() >= 30:
+        pts, uv, q = pts[keep], uv[keep], q[keep]
+    if pts.shape[0] > cfg.max_source_points:
+        sel = rng.choice(pts.shape[0], cfg.max_source_points, replace=False)
+        pts, uv, q = pts[sel], uv[sel], q[sel]
+    n = _normals(pts, np.zeros(3)) if pts.shape[0] >= 12 else -pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    centre = np.median(q[:, :2], axis=0)
+    radius = float(np.percentile(np.linalg.norm(q[:, :2] - centre, axis=1), 95))
+    return _Model(
+        pts, q, n, np.einsum("ji,nj->ni", view.E, n), view.gray[uv[:, 1], uv[:, 0]], view.highpass[uv[:, 1], uv[:, 0]],
+        _hs_hist(view.rgb, mask), float(np.percentile(q[:, 2], 98)), radius,
+    )  # fmt: skip
+
+
+def _ncc(a: np.ndarray, b: np.ndarray) -> float:
+    if a.shape[0] < 8:
+        return 0.0
+    a, b = a - a.mean(), b - b.mean()
+    den = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / den) if den > 1e-6 else 0.0
+
+
+@dataclass(frozen=True)
+class _Scored:
+    T: np.ndarray
+    fitness: float
+    violation: float
+    coverage: float
+    photometric: float
+    features: int
+    score: float
+    inliers: np.ndarray
+    rmse: float
+    box: list[int] | None
+    rotation: float
+    place: np.ndarray
+    yaw: float
+    shift: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    candidate: int = -1
+
+
+def _score(
+    model: _Model, demo: TableView, live: TableView, T: np.ndarray, yaw: float, target: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray] | None, cfg: RegistrationConfig,
+) -> _Scored:  # fmt: skip
+    from scipy.spatial import cKDTree
+
+    p = transform_points(T, model.cam)
+    n = np.einsum("ij,nj->ni", T[:3, :3], model.normals)
+    uv = project_points(p, live.K)
+    h, w = live.depth.shape
+    with np.errstate(invalid="ignore"):
+        inside = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1)
+        inside &= (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    ui = np.zeros(p.shape[0], np.int64)
+    vi = np.zeros(p.shape[0], np.int64)
+    ui[inside], vi[inside] = np.rint(uv[inside, 0]), np.rint(uv[inside, 1])
+    z = np.where(inside, live.depth[vi, ui], np.nan)
+    front = inside & np.isfinite(z) & (np.einsum("ni,ni->n", n, -p) > 0)
+    tol = cfg.consistency + cfg.consistency_z2 * p[:, 2] ** 2
+    dz = p[:, 2] - z
+    with np.errstate(invalid="ignore"):
+        cons = front & (np.abs(dz) < tol)
+        viol = front & (dz < -tol)
+    nf = max(int(front.sum()), 1)
+    fitness, violation = float(cons.sum()) / nf, float(viol.sum()) / nf
+    photometric = 0.0
+    if cons.sum() >= 8:
+        g = live.gray[vi[cons], ui[cons]]
+        hp = live.highpass[vi[cons], ui[cons]]
+        photometric = 0.5 * (_ncc(model.gray[cons], g) + _ncc(model.highpass[cons], hp))
+    coverage = 0.0
+    if target.shape[0]:
+        d, _ = cKDTree(p).query(target, k=1, distance_upper_bound=0.01)
+        coverage = float(np.isfinite(d).mean())
+    feats = 0
+    if pairs is not None and pairs[0].shape[0]:
+        feats = int((np.linalg.norm(transform_points(T, pairs[0]) - pairs[1], axis=1) < 0.01).sum())
+    score = (
+        fitness - cfg.violation_weight * violation + cfg.coverage_weight * coverage
+        + cfg.photometric_weight * photometric + cfg.feature_weight * min(1.0, feats / 12.0)
+    )  # fmt: skip
+    box = None
+    if cons.any():
+        box = [int(np.floor(uv[cons, 0].min())), int(np.floor(uv[cons, 1].min())),
+               int(np.ceil(uv[cons, 0].max())) + 1, int(np.ceil(uv[cons, 1].max())) + 1]  # fmt: skip
+    rmse = float(np.sqrt(np.mean(dz[cons] ** 2))) if cons.any() else float("nan")
+    place = transform_points(T, model.cam.mean(axis=0, keepdims=True))[0]
+    return _Scored(T, fitness, violation, coverage, photometric, feats, float(score), cons, rmse, box,
+                   rotation_angle(T), place, yaw)  # fmt: skip
+
+
+def _candidates(model: _Model, live: TableView, cfg: RegistrationConfig) -> list[np.ndarray]:
+    """Plane-frame (x, y) centres of the live segments most like the demo object, best first."""
+    ranked: list[tuple[float, np.ndarray]] = []
+    for s in live.segments:
+        pts, _ = lift_depth(live.depth, live.K, s.mask)
+        if pts.shape[0] < 20:
+            continue
+        q = _to_plane(live, pts)
+        centre = np.median(q[:, :2], axis=0)
+        height = float(np.percentile(q[:, 2], 98))
+        radius = float(np.percentile(np.linalg.norm(q[:, :2] - centre, axis=1), 95))
+        appearance = float(np.sum(np.sqrt(model.hist * _hs_hist(live.rgb, s.mask))))  # Bhattacharyya coefficient
+        size = np.exp(-abs(np.log(max(height, 0.005) / max(model.height, 0.005))))
+        size *= np.exp(-abs(np.log(max(radius, 0.005) / max(model.radius, 0.005))))
+        ranked.append((appearance + 0.5 * size, centre))
+    ranked.sort(key=lambda x: -x[0])
+    return [c for _, c in ranked[: cfg.max_candidates]]
+
+
+def _distinct(a: _Scored, b: _Scored) -> bool:
+    """Two hypotheses at different places (> 2 cm) or yaws (> 30 deg)."""
+    dyaw = abs((a.yaw - b.yaw + np.pi) % (2 * np.pi) - np.pi)
+    return bool(np.linalg.norm(a.place - b.place) > 0.02 or dyaw > np.radians(30))
+
+
+def _masked_ncc(a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(B,) NCC of (B, N) values a and b over the (B, N) bool mask m (0 with fewer than 8 points)."""
+    cnt = m.sum(1)
+    c = np.maximum(cnt, 1)
+    ma, mb = (a * m).sum(1) / c, (b * m).sum(1) / c
+    da, db = (a - ma[:, None]) * m, (b - mb[:, None]) * m
+    den = np.sqrt((da * da).sum(1) * (db * db).sum(1))
+    return np.where((cnt >= 8) & (den > 1e-6), (da * db).sum(1) / np.maximum(den, 1e-9), 0.0)
+
+
+def _photo_refine(
+    model: _Model, demo: TableView, live: TableView, yaw: float, shift: np.ndarray, src_c: np.ndarray,
+    step: float, cfg: RegistrationConfig,
+) -> tuple[float, np.ndarray]:  # fmt: skip
+    """The best (yaw, shift) of a (2k+1)^2 x 7 grid of shifts (``step`` m) and yaws (about the object's
+    centre) around the given one, by fitness - violation_weight * violation + photometric_weight * NCC."""
+    k = cfg.refine_grid
+    g = np.arange(-k, k + 1) * step
+    dyaw = np.arange(-3, 4) * 0.02 * (step / cfg.refine_shift)
+    dx, dy, dt = (a.ravel() for a in np.meshgrid(g, g, dyaw, indexing="ij"))
+    ys = yaw + dt
+    cen = _rz(np.asarray(yaw))[:2, :2] @ src_c + shift  # rotate about the object's centre
+    c, s = np.cos(ys), np.sin(ys)
+    shifts = np.stack([cen[0] - (c * src_c[0] - s * src_c[1]) + dx, cen[1] - (s * src_c[0] + c * src_c[1]) + dy], 1)
+    # plane-frame model -> live camera for every grid point at once
+    P = model.plane
+    qx = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1] + shifts[:, :1]
+    qy = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1] + shifts[:, 1:]
+    E, o = live.E, live.origin
+    # camera coordinates (x, y, z) of every grid point's model points, (B, N) each (broadcasting, no einsum)
+    px, py, pz = (o[i] + E[i, 0] * qx + E[i, 1] * qy + E[i, 2] * P[None, :, 2] for i in range(3))
+    N = model.plane_normals
+    mx = c[:, None] * N[None, :, 0] - s[:, None] * N[None, :, 1]
+    my = s[:, None] * N[None, :, 0] + c[:, None] * N[None, :, 1]
+    facing = sum((E[i, 0] * mx + E[i, 1] * my + E[i, 2] * N[None, :, 2]) * -pp for i, pp in enumerate((px, py, pz)))
+    K = live.K
+    h, w = live.depth.shape
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = K.fx * px / pz + K.cx
+        v = K.fy * py / pz + K.cy
+        inside = (pz > 0) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    ui = np.where(inside, np.rint(u), 0).astype(np.int64)
+    vi = np.where(inside, np.rint(v), 0).astype(np.int64)
+    z = live.depth[vi, ui]
+    front = inside & np.isfinite(z) & (facing > 0)
+    tol = cfg.consistency + cfg.consistency_z2 * pz**2
+    with np.errstate(invalid="ignore"):
+        dz = pz - z
+        cons = front & (np.abs(dz) < tol)
+        viol = front & (dz < -tol)
+    nf = np.maximum(front.sum(1), 1)
+    gray = np.broadcast_to(model.gray[None], cons.shape)
+    hp = np.broadcast_to(model.highpass[None], cons.shape)
+    photo = 0.5 * (_masked_ncc(gray, live.gray[vi, ui], cons) + _masked_ncc(hp, live.highpass[vi, ui], cons))
+    obj = cons.sum(1) / nf - cfg.violation_weight * viol.sum(1) / nf + cfg.photometric_weight * photo
+    i = int(np.argmax(obj))
+    return float(ys[i]), shifts[i]
+
+
+def register_on_table(
+    demo: TableView,
+    mask: np.ndarray,
+    live: TableView,
+    *,
+    seeds: Sequence[np.ndarray] = (),
+    pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    config: RegistrationConfig | None = None,
+) -> Registration | None:
+    """Register the demo object (``mask`` on ``demo``) onto the live view under the tabletop prior.
+
+    Args:
+        demo: the demo start image (:func:`prepare_view` without segments); mask: (H, W) bool, the object.
+        live: the live image (:func:`prepare_view` with segments).
+        seeds: (4, 4) demo->live transforms to try as well (e.g. a matcher's RANSAC fit).
+        pairs: matched 3D points (demo camera (N, 3), live camera (N, 3)) counted as extra evidence.
+
+    Returns:
+        The best :class:`Registration` (check ``accepted``), or None when there is nothing to register
+        (no demo points, no candidate and no seed).
+    """
+    import time
+
+    from scipy.spatial import cKDTree
+
+    t0 = time.perf_counter()
+    cfg = config or RegistrationConfig()
+    rng = np.random.default_rng(cfg.seed)
+    model = _model(demo, mask, cfg, rng)
+    if model.cam.shape[0] < 10:
+        return None
+    # live points standing on the table, plane frame
+    pts, _ = lift_depth(live.depth, live.K)
+    ql = _to_plane(live, pts)
+    ql = ql[(ql[:, 2] > cfg.table_clearance) & (ql[:, 2] < model.height + 0.05)]
+    centres = _candidates(model, live, cfg)
+    seed_hyp = [_yaw_shift(demo, live, np.asarray(S, dtype=np.float64)) for S in seeds]
+    src_c = np.median(model.plane[:, :2], axis=0)
+    for yaw, shift in seed_hyp:
+        c = _rz(np.asarray(yaw))[:2, :2] @ src_c + shift
+        if all(np.linalg.norm(c - x) > 0.02 for x in centres):
+            centres.append(c)
+    if not centres or ql.shape[0] < 10:
+        return None
+    yaws = np.linspace(-np.pi, np.pi, cfg.yaw_hypotheses, endpoint=False)
+    scored: list[_Scored] = []
+    contexts: list[tuple[object, np.ndarray, np.ndarray, np.ndarray]] = []
+    n_hyp = 0
+    k = cfg.icp_source_points
+    eye = -np.einsum("ji,j->i", live.E, live.origin)
+    for c in centres:
+        near = np.linalg.norm(ql[:, :2] - c, axis=1) < model.radius + cfg.search_margin
+        tgt = ql[near]
+        if tgt.shape[0] < 10:
+            continue
+        if tgt.shape[0] > cfg.max_target_points:
+            tgt = tgt[rng.choice(tgt.shape[0], cfg.max_target_points, replace=False)]
+        cam_pt = np.einsum("ij,nj->ni", live.E, tgt) + live.origin
+        tgt_n = np.einsum("ji,nj->ni", live.E, _normals(cam_pt, np.zeros(3)))
+        tree = cKDTree(tgt)
+        y0 = [*yaws]
+        s0 = [c - _rz(np.asarray(y))[:2, :2] @ src_c for y in yaws]
+        for yaw, shift in seed_hyp:
+            if np.linalg.norm(_rz(np.asarray(yaw))[:2, :2] @ src_c + shift - c) < model.radius + cfg.search_margin:
+                y0.append(yaw)
+                s0.append(shift)
+        yaw_r, shift_r = _icp(
+            model.plane[:k], model.plane_normals[:k], eye, tree, tgt, tgt_n, np.asarray(y0), np.asarray(s0), cfg
+        )
+        n_hyp += len(y0)
+        region = tgt[tgt[:, 2] > cfg.table_clearance + 0.004][: cfg.coverage_points]
+        region_cam = np.einsum("ij,nj->ni", live.E, region) + live.origin
+        seen: set[tuple[int, int, int]] = set()
+        for y, s in zip(yaw_r, shift_r, strict=True):
+            key = (int(np.round(((y + np.pi) % (2 * np.pi)) / 0.05)), *(int(v) for v in np.round(s / 0.004)))
+            if key in seen:  # hypotheses that converged to the same pose are scored once
+                continue
+            seen.add(key)  # type: ignore[arg-type]
+            T = _camera_transform(demo, live, float(y), s)
+            sc = _score(model, demo, live, T, float(y), region_cam, pairs, cfg)
+            scored.append(dataclasses.replace(sc, shift=s, candidate=len(contexts)))
+        contexts.append((tree, tgt, tgt_n, region_cam))
+    if not scored:
+        return None
+    # refine the best hypothesis of each distinct place/yaw (up to refine_top) by a batched local search over
+    # in-plane shifts and yaws, scored geometrically and photometrically: the ICP's few-mm bias on partial views
+    # blurs the photometric evidence that tells a box's faces or a can's label apart
+    scored.sort(key=lambda s: -s.score)
+    tops: list[_Scored] = []
+    for s in scored:
+        if len(tops) >= cfg.refine_top:
+            break
+        if all(_distinct(s, t) for t in tops):
+            tops.append(s)
+    final: list[_Scored] = []
+    for s in tops:
+        y, sh = s.yaw, s.shift
+        for step in (cfg.refine_shift, cfg.refine_shift / 2, cfg.refine_shift / 4):
+            y, sh = _photo_refine(model, demo, live, y, sh, src_c, step, cfg)
+        n_hyp += 1
+        T = _camera_transform(demo, live, y, sh)
+        sc = _score(model, demo, live, T, y, contexts[s.candidate][3], pairs, cfg)
+        final.append(dataclasses.replace(sc, shift=sh, candidate=s.candidate) if sc.score > s.score else s)
+    final += scored[len(tops) :]
+    scored = final
+    best_score = max(s.score for s in scored)
+    tied = [s for s in scored if s.score >= best_score - cfg.ambiguity]
+    best = min(tied, key=lambda s: s.rotation)  # a symmetric object: prefer the smallest rotation
+
+    ambiguous = any(_distinct(s, best) for s in tied)
+    others = [s.score for s in scored if _distinct(s, best) and s.score < best_score - cfg.ambiguity]
+    margin = best.score - max(others) if others else best.score
+    accepted = (
+        best.fitness >= cfg.min_fitness and best.violation <= cfg.max_violation and best.coverage >= cfg.min_coverage
+    )
+    return Registration(
+        T_b_a=best.T, fitness=best.fitness, violation=best.violation, coverage=best.coverage,
+        photometric=best.photometric, features=best.features, score=best.score, margin=float(margin),
+        ambiguous=ambiguous, accepted=bool(accepted), inliers=best.inliers, rmse=best.rmse, box=best.box,
+        hypotheses=n_hyp, seconds=time.perf_counter() - t0,
+    )  # fmt: skip
+
+
+def score_transform(
+    demo: TableView,
+    mask: np.ndarray,
+    live: TableView,
+    T: np.ndarray,
+    *,
+    pairs: tuple[np.ndarray, np.ndarray] | None = None,
+    config: RegistrationConfig | None = None,
+) -> Registration:
+    """The scores of one given demo->live transform (e.g. a matcher's fit), without any search."""
+    import time
+
+    t0 = time.perf_counter()
+    cfg = config or RegistrationConfig()
+    model = _model(demo, mask, cfg, np.random.default_rng(cfg.seed))
+    T = np.asarray(T, dtype=np.float64)
+    place = _to_plane(live, transform_points(T, model.cam.mean(axis=0, keepdims=True)))[0, :2]
+    pts, _ = lift_depth(live.depth, live.K)
+    ql = _to_plane(live, pts)
+    sel = (ql[:, 2] > cfg.table_clearance + 0.004) & (ql[:, 2] < model.height + 0.05)
+    sel &= np.linalg.norm(ql[:, :2] - place, axis=1) < model.radius + cfg.search_margin
+    region = pts[sel]
+    if region.shape[0] > cfg.coverage_points:
+        region = region[np.random.default_rng(cfg.seed).choice(region.shape[0], cfg.coverage_points, replace=False)]
+    s = _score(model, demo, live, T, _yaw_shift(demo, live, T)[0], region, pairs, cfg)
+    accepted = s.fitness >= cfg.min_fitness and s.violation <= cfg.max_violation and s.coverage >= cfg.min_coverage
+    return Registration(
+        T_b_a=T, fitness=s.fitness, violation=s.violation, coverage=s.coverage, photometric=s.photometric,
+        features=s.features, score=s.score, margin=0.0, ambiguous=False, accepted=bool(accepted), inliers=s.inliers,
+        rmse=s.rmse, box=s.box, hypotheses=1, seconds=time.perf_counter() - t0,
+    )  # fmt: skip

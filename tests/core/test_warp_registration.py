@@ -1,0 +1,138 @@
+"""The warp's tabletop registration (ditto_core.registration) on the procedural scene, against its ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ditto_core.correspondence.base import Correspondences
+from ditto_core.documents import TrajDocument, WarpedDocument
+from ditto_core.errors import InvalidConfig, WarpFailed
+from ditto_core.recording import MaskKind, Recording, TimeSteps
+from ditto_core.registration import prepare_view, register_on_table, score_transform
+from ditto_core.rigid import rotation_angle, transform_points
+from ditto_core.segment.tabletop import fit_table_plane
+from ditto_core.synthetic import SyntheticConfig, SyntheticSequence, make_live_scene, make_sequence
+from ditto_core.trajectory import ExtractConfig, extract_trajectory
+from ditto_core.warp import WarpConfig, warp_trajectory
+
+
+@pytest.fixture(scope="module")
+def seq() -> SyntheticSequence:
+    return make_sequence(SyntheticConfig(seed=0))
+
+
+@pytest.fixture(scope="module")
+def traj(seq: SyntheticSequence) -> TrajDocument:
+    return extract_trajectory(seq.recording, ExtractConfig(frames=3))
+
+
+class _Nothing:
+    """A matcher that finds nothing: the registration must do without feature matches."""
+
+    name = "nothing"
+
+    def __call__(self, a: np.ndarray, b: np.ndarray, m: np.ndarray) -> Correspondences:
+        return Correspondences.empty()
+
+
+def _err(T_est: np.ndarray, T_true: np.ndarray, at: np.ndarray) -> tuple[float, float]:
+    d = transform_points(T_est, at[None]) - transform_points(T_true, at[None])
+    return float(np.linalg.norm(d)), rotation_angle(T_est[:3, :3].T @ T_true[:3, :3])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("yaw", [0.7, 1.05, 1.57])  # 40, 60, 90 deg: SIFT and XFeat keep < 12 inliers here
+def test_large_turns_warp_by_registration(seq: SyntheticSequence, traj: TrajDocument, yaw: float) -> None:
+    live = make_live_scene(
+        seq, object_shift=(0.06, -0.08), object_yaw=yaw, secondary_shift=(-0.06, 0.08), secondary_yaw=0.7
+    )
+    w = warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift"))
+    assert w.match_source["object"] == "registration"
+    assert live.T_live_demo_secondary is not None and w.T_live_demo_secondary is not None
+    eo = _err(np.asarray(w.T_live_demo_object), live.T_live_demo_object, seq.T_cam_body[0][:3, 3])
+    assert seq.T_cam_secondary is not None
+    es = _err(np.asarray(w.T_live_demo_secondary), live.T_live_demo_secondary, seq.T_cam_secondary[:3, 3])
+    # the issue's warp target: < 1 cm / 0.05 rad
+    assert eo[0] < 0.005 and eo[1] < 0.05, f"object {eo[0] * 1000:.1f} mm / {eo[1]:.3f} rad"
+    assert es[0] < 0.005 and es[1] < 0.05, f"secondary {es[0] * 1000:.1f} mm / {es[1]:.3f} rad"
+    rep = w.object_match
+    assert rep["fitness"] >= 0.6 and rep["violation"] <= 0.12 and 0 < rep["confidence"] <= 1
+    assert WarpedDocument.model_validate_json(w.model_dump_json()) == w
+    # without the registration the same warp fails (the old behaviour), with the matcher's reason
+    with pytest.raises(WarpFailed, match="inliers|correspondences"):
+        warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift", registration="off"))
+
+
+@pytest.mark.slow
+def test_registration_needs_no_matches(seq: SyntheticSequence, traj: TrajDocument) -> None:
+    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7, secondary_yaw=0.3)
+    w = warp_trajectory(traj, seq.recording, live.recording, matcher=_Nothing())
+    assert w.match_source == {"object": "registration", "secondary": "registration"}
+    eo = _err(np.asarray(w.T_live_demo_object), live.T_live_demo_object, seq.T_cam_body[0][:3, 3])
+    assert eo[0] < 0.005 and eo[1] < 0.05
+    assert any("tabletop registration" in m for m in w.warnings)
+
+
+def test_scores_separate_truth_from_wrong_poses(seq: SyntheticSequence) -> None:
+    demo = seq.recording
+    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7)
+    dv = prepare_view(demo.rgb(0), demo.depth(0), demo.intrinsics, segments=False)
+    lv = prepare_view(live.recording.rgb(0), live.recording.depth(0), live.recording.intrinsics, segments=True)
+    mask = demo.require_mask(MaskKind.OBJECT, 0)
+    good = score_transform(dv, mask, lv, live.T_live_demo_object)
+    assert good.accepted and good.fitness > 0.9 and good.violation < 0.05 and good.photometric > 0.5
+    # 4 cm off on the table: the moved points float in observed free space or miss the object
+    off = live.T_live_demo_object.copy()
+    off[:3, 3] += 0.04 * lv.E[:, 0]
+    bad = score_transform(dv, mask, lv, off)
+    assert not bad.accepted and bad.score < good.score - 0.5
+    # the search itself, started far from the truth, finds it
+    reg = register_on_table(dv, mask, lv)
+    assert reg is not None and reg.accepted
+    e, a = _err(reg.T_b_a, live.T_live_demo_object, seq.T_cam_body[0][:3, 3])
+    assert e < 0.005 and a < 0.05
+
+
+def _empty_table(live: Recording) -> Recording:
+    """The live view with every object removed: depth of the fitted table plane, a plain grey image."""
+    K = live.intrinsics
+    d = live.depth(0)
+    plane = fit_table_plane(d, K)
+    u, v = np.meshgrid(np.arange(K.width, dtype=np.float64), np.arange(K.height, dtype=np.float64))
+    ray = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = -plane.offset / (ray @ plane.normal)
+    z = np.where(z > 0, z, np.nan).astype(np.float32)
+    rgb = np.full((K.height, K.width, 3), 128, np.uint8)
+    return Recording(
+        intrinsics=K, num_frames=1, time_steps=TimeSteps(), load_rgb=lambda i: rgb.copy(),
+        load_depth=lambda i: z.copy(), load_mask=lambda k, i: None, source="<empty table>", layout="arrays",
+    )  # fmt: skip
+
+
+def test_nothing_convincing_raises_clearly(seq: SyntheticSequence, traj: TrajDocument) -> None:
+    live = _empty_table(make_live_scene(seq).recording)
+    with pytest.raises(WarpFailed, match=r"only 0 correspondences.*tabletop registration"):
+        warp_trajectory(traj, seq.recording, live, matcher=_Nothing())
+
+
+def test_config_and_backwards_compatible_document() -> None:
+    with pytest.raises(InvalidConfig, match="valid options are off, fallback, always"):
+        WarpConfig(registration="sometimes")  # type: ignore[arg-type]
+    assert WarpConfig().registration == "fallback"
+    # a WARPED document written before match_source existed still validates
+    eye = np.eye(4).tolist()
+    old = WarpedDocument.model_validate(
+        {
+            "frames": [0],
+            "T_cam_object": [eye],
+            "T_cam_object_object_anchored": [eye],
+            "T_live_demo_object": eye,
+            "alpha": [1.0],
+            "mixing": "none",
+            "method": "xfeat",
+            "intrinsics": {"fx": 1.0, "fy": 1.0, "cx": 0.0, "cy": 0.0, "width": 2, "height": 2},
+        }
+    )
+    assert old.match_source == {}
