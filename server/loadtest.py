@@ -1,13 +1,15 @@
 """Load test of a real ``ditto serve`` on loopback (bounded in requests and time).
 
-    python -m server.loadtest [--clients 20] [--requests 40] [--frames 300] [--json out.json]
+    python -m server.loadtest [--clients 20] [--requests 40] [--frames 300] [--repeats 3] [--wrk] [--json out.json]
 
 Measures, against a fresh server process in a temporary data directory:
 
 1. the upload of a ``--frames``-frame 640x480 demonstration (generic layout .zip, streamed): wall time and
    the API process's peak resident memory above idle (sampled every 10 ms and from ``VmHWM``);
 2. latency (p50/p95/p99) of ``GET /api/v1/demos/{id}`` and of frame thumbnails with ``--clients``
-   concurrent keep-alive clients, each making ``--requests`` requests of each kind;
+   concurrent keep-alive clients, each making ``--requests`` requests of each kind, ``--repeats`` times
+   (medians reported), with the server's CPU time per request and the load average; with ``--wrk`` also
+   ``wrk -t2 -c<clients> -d<wrk-seconds>s --latency`` against each endpoint (``--repeats`` times);
 3. extraction of the same synthetic episode through the API (POST .../extract until the job is done, cold
    and warm worker) against ``ditto extract`` (a fresh process, as a user runs it) and the bare core call.
 """
@@ -19,7 +21,9 @@ import http.client
 import json
 import os
 import random
+import re
 import resource
+import shutil
 import socket
 import statistics
 import subprocess
@@ -160,7 +164,7 @@ def measure_upload(srv: _Server, archive: Path) -> dict[str, Any]:
 
 
 def measure_latency(
-    base: str, demo_id: int, frames: int, *, clients: int, requests: int, limit_s: float
+    base: str, demo_id: int, frames: int, *, clients: int, requests: int, limit_s: float, pid: int | None = None
 ) -> dict[str, Any]:
     lat: dict[str, list[float]] = {"demo": [], "thumbnail": []}
     errors: list[str] = []
@@ -199,6 +203,7 @@ def measure_latency(
             for kind in lat:
                 lat[kind].extend(local[kind])
 
+    cpu0 = _cpu_s(pid) if pid else 0.0
     t0 = time.perf_counter()
     threads = [threading.Thread(target=client, args=(k,)) for k in range(clients)]
     for t in threads:
@@ -207,13 +212,84 @@ def measure_latency(
         t.join()
     wall = time.perf_counter() - t0
     total = sum(len(v) for v in lat.values())
-    return {
+    out: dict[str, Any] = {
         "clients": clients,
         "errors": len(errors),
         "requests": total,
         "throughput_rps": total / wall,
         **{kind: _percentiles(v) for kind, v in lat.items() if v},
+        "loadavg_1min": os.getloadavg()[0],
     }
+    if pid:  # includes the connection set-up; the load-independent cost of a request
+        out["server_cpu_ms_per_request"] = (_cpu_s(pid) - cpu0) * 1000.0 / max(total + clients, 1)
+    return out
+
+
+def _median_of(runs: list[dict[str, Any]], keys: list[str]) -> dict[str, Any]:
+    """Median over ``runs`` of each (possibly nested, dotted) numeric key."""
+
+    def get(d: dict[str, Any], key: str) -> Any:
+        for part in key.split("."):
+            d = d.get(part, {}) if isinstance(d, dict) else {}
+        return d
+
+    out: dict[str, Any] = {}
+    for k in keys:
+        vals = [v for v in (get(r, k) for r in runs) if isinstance(v, int | float)]
+        if vals:
+            out[k] = statistics.median(vals)
+    return out
+
+
+_WRK_UNIT = {"us": 1e-3, "ms": 1.0, "s": 1e3}
+
+
+def parse_wrk(text: str) -> dict[str, Any]:
+    """Percentiles (ms), requests/s and errors from ``wrk --latency`` output."""
+    pct = {
+        f"p{m.group(1)}_ms": float(m.group(2)) * _WRK_UNIT[m.group(3)]
+        for m in re.finditer(r"^\s+(50|75|90|99)%\s+([\d.]+)(us|ms|s)\s*$", text, re.M)
+    }
+    rps = re.search(r"Requests/sec:\s+([\d.]+)", text)
+    n = re.search(r"(\d+) requests in", text)
+    non2xx = re.search(r"Non-2xx or 3xx responses:\s+(\d+)", text)
+    sock = re.search(r"Socket errors: connect (\d+), read (\d+), write (\d+), timeout (\d+)", text)
+    return {
+        **pct,
+        "throughput_rps": float(rps.group(1)) if rps else None,
+        "requests": int(n.group(1)) if n else None,
+        "errors": (int(non2xx.group(1)) if non2xx else 0) + (sum(int(g) for g in sock.groups()) if sock else 0),
+    }
+
+
+_WRK_LUA = """
+done = function(summary, latency, requests)
+  for _, p in pairs({50, 90, 95, 99}) do
+    io.write(string.format("ditto-pct %d %d\\n", p, latency:percentile(p)))
+  end
+end
+"""
+
+
+def measure_wrk(
+    base: str, path: str, *, clients: int, seconds: int, work: Path, pid: int | None = None
+) -> dict[str, Any]:
+    """``wrk -t2 -c<clients> -d<seconds>s --latency`` against one URL (wrk shares the machine's cores).
+
+    A small Lua ``done`` hook prints the exact p50/p90/p95/p99 (microseconds), which ``--latency`` alone
+    does not give for p95.
+    """
+    lua = work / "percentiles.lua"
+    lua.write_text(_WRK_LUA)
+    cpu0 = _cpu_s(pid) if pid else 0.0
+    cmd = ["wrk", "-t2", f"-c{clients}", f"-d{seconds}s", "--latency", base + path]
+    res = subprocess.run([*cmd, "-s", str(lua)], capture_output=True, text=True, timeout=seconds + 60, check=True)
+    out = {"command": " ".join(cmd), **parse_wrk(res.stdout), "loadavg_1min": os.getloadavg()[0]}
+    for m in re.finditer(r"^ditto-pct (\d+) (\d+)$", res.stdout, re.M):
+        out[f"p{m.group(1)}_ms"] = int(m.group(2)) / 1000.0
+    if pid and out["requests"]:
+        out["server_cpu_ms_per_request"] = (_cpu_s(pid) - cpu0) * 1000.0 / out["requests"]
+    return out
 
 
 def measure_extraction(base: str, work: Path, *, repeats: int = 3) -> dict[str, Any]:
@@ -296,7 +372,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clients", type=int, default=20)
     ap.add_argument("--requests", type=int, default=40, help="requests of each kind per client")
     ap.add_argument("--frames", type=int, default=300, help="frames of the uploaded 640x480 demonstration")
-    ap.add_argument("--time-limit", type=float, default=120.0, help="seconds for the latency phase at most")
+    ap.add_argument("--time-limit", type=float, default=120.0, help="seconds for one latency repeat at most")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of the latency measurement (medians reported)")
+    ap.add_argument("--wrk", action="store_true", help="also measure with wrk (must be on PATH)")
+    ap.add_argument("--wrk-seconds", type=int, default=10)
     ap.add_argument("--skip-extract", action="store_true")
     ap.add_argument("--only-extract", action="store_true", help="skip the upload and latency phases")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
@@ -313,11 +392,56 @@ def main(argv: list[str] | None = None) -> int:
         if not args.only_extract:
             results["upload"] = up = measure_upload(srv, archive)
             print(f"[loadtest] upload: {json.dumps(up)}", flush=True)
-            n, limit = up["frames"], args.time_limit
-            results["latency"] = lat = measure_latency(
-                srv.base, up["demo_id"], n, clients=args.clients, requests=args.requests, limit_s=limit
-            )
-            print(f"[loadtest] latency: {json.dumps(lat)}", flush=True)
+            n, limit, did = up["frames"], args.time_limit, up["demo_id"]
+            runs = []
+            for rep in range(max(1, args.repeats)):
+                lat = measure_latency(
+                    srv.base, did, n, clients=args.clients, requests=args.requests, limit_s=limit, pid=srv.proc.pid
+                )
+                print(f"[loadtest] latency, repeat {rep + 1}: {json.dumps(lat)}", flush=True)
+                runs.append(lat)
+            keys = ["throughput_rps", "server_cpu_ms_per_request", "loadavg_1min", "errors"] + [
+                f"{kind}.{p}" for kind in ("demo", "thumbnail") for p in ("p50_ms", "p95_ms", "p99_ms")
+            ]
+            results["latency"] = {"runs": runs, "median": _median_of(runs, keys)}
+            print(f"[loadtest] latency, median of {len(runs)}: {json.dumps(results['latency']['median'])}", flush=True)
+            if args.wrk:
+                if shutil.which("wrk") is None:
+                    print("[loadtest] wrk is not on PATH: skipping the wrk measurement", flush=True)
+                else:
+                    results["wrk"] = {}
+                    for kind, path in (
+                        ("demo", f"/api/v1/demos/{did}"),
+                        ("thumbnail", f"/api/v1/demos/{did}/frames/{min(3, n - 1)}/thumbnail"),
+                    ):
+                        wruns = [
+                            measure_wrk(
+                                srv.base,
+                                path,
+                                clients=args.clients,
+                                seconds=args.wrk_seconds,
+                                work=work,
+                                pid=srv.proc.pid,
+                            )
+                            for _ in range(max(1, args.repeats))
+                        ]
+                        wkeys = [
+                            "p50_ms",
+                            "p75_ms",
+                            "p95_ms",
+                            "p90_ms",
+                            "p99_ms",
+                            "throughput_rps",
+                            "server_cpu_ms_per_request",
+                            "loadavg_1min",
+                            "errors",
+                        ]
+                        results["wrk"][kind] = {"runs": wruns, "median": _median_of(wruns, wkeys)}
+                        print(
+                            f"[loadtest] wrk {kind} ({wruns[0]['command']}), median of {len(wruns)}: "
+                            f"{json.dumps(results['wrk'][kind]['median'])}",
+                            flush=True,
+                        )
         if not args.skip_extract:
             results["extraction"] = ex = measure_extraction(srv.base, work)
             print(f"[loadtest] extraction: {json.dumps(ex)}", flush=True)
@@ -327,8 +451,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"[loadtest] load average (1, 5, 15 min): {results['machine']['loadavg_end']}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
-    import shutil
-
     shutil.rmtree(work, ignore_errors=True)
     return 0
 

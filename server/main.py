@@ -22,6 +22,7 @@ from sqlalchemy import select
 from ditto_core.errors import DittoError
 from server import __version__
 from server.api.deps import AppState, require_token
+from server.api.hotpath import HotPathMiddleware
 from server.api.routes import demos, health, jobs, results
 from server.errors import Unauthorized, status_for
 from server.jobs import make_backend
@@ -127,6 +128,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         headers = {"WWW-Authenticate": "Bearer"} if isinstance(exc, Unauthorized) else None
         return JSONResponse({"detail": str(exc)}, status_code=code, headers=headers)
 
+    if settings.hot_path:  # added first: CORS (below) wraps it
+        app.add_middleware(HotPathMiddleware)
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]

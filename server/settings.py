@@ -60,6 +60,9 @@ class Settings(BaseSettings):
     viewer_port: int = 8081
     blob_fsync: bool = True
     access_log: bool = Field(default=False, description="log every request (costs ~10% throughput)")
+    hot_path: bool = Field(
+        default=True, description="answer GET /demos/{id} and thumbnails before FastAPI's routing (same answers)"
+    )
     response_cache_bytes: int = Field(
         default=64 * 1024**2, ge=0, description="in-process cache of demo JSON and thumbnails (0: off)"
     )
