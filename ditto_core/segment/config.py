@@ -9,7 +9,18 @@ from ditto_core.segment.propagate import PropagateConfig
 from ditto_core.segment.tabletop import TabletopConfig
 from ditto_core.segment.timing import TimingConfig
 
-__all__ = ["SegmentConfig"]
+__all__ = ["SegmentConfig", "PartConfig"]
+
+
+@dataclass(frozen=True)
+class PartConfig:
+    """Options of :func:`split_parts`."""
+
+    min_motion: float = 0.03  # m: the tracked part must move at least this far for the test to mean anything
+    motion_fraction: float = 0.2  # test frames: the first where the part moved this fraction of its largest motion
+    frames: int = 6  # at most this many test frames
+    min_fraction: float = 0.15  # split only when the static and the moving part each hold this share of pixels
+    depth_tolerance: float = 0.01  # m (+ 0.02 m per m^2 of depth): measured vs hypothesised depth
 
 
 @dataclass(frozen=True)
@@ -20,14 +31,21 @@ class SegmentConfig:
     table: TabletopConfig = field(default_factory=TabletopConfig)
     propagate: PropagateConfig = field(default_factory=PropagateConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
+    parts: PartConfig = field(default_factory=PartConfig)  # articulated objects: moving part vs carcass
     max_candidates: int = 8  # track at most this many first-frame segments (largest first)
     contact_distance: float = 0.03  # m: a segment the hand comes this close to counts as touched
     min_motion: float = 0.01  # m: a segment that moves less was not manipulated
     secondary_max_distance: float = 0.05  # m: no secondary object when every segment is farther ...
     secondary_max_distance_known: float = 0.2  # m: ... except objects already there in frame 0 (a bowl poured into)
+    secondary_static_fraction: float = 0.5  # a target's pixels show the same surface as in frame 0 (static scenery)
+    secondary_own_cluster: float = 0.5  # this much inside the object's frame-0 segment: its carcass, not a target
     bottom_height: float = 0.003  # m: first-frame masks grow down to this height above the table
     max_coast: int = 2  # frames a lost fast object keeps its last velocity
     coast_min_speed: float = 0.01  # m per frame: only objects moving this fast coast
     carry_min_inliers: int = 150  # fewer object inliers while held: take the motion of the holding hand
     carry_occlusion: float = 0.4  # "held": the hand covers this fraction of the rendered object and touches it
+    # an object mask smaller than this fraction of its last good one, behind the hand, is "hidden in the hand"
+    hidden_fraction: float = 0.15
+    reclaim_tolerance: float = 0.005  # m: hand-mask pixels this close to the object's rendered surface are object
+    hidden_behind_hand: float = 0.5  # ... when the hand covers this fraction of the moved last mask
     seed: int = 0

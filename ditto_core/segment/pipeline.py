@@ -21,24 +21,30 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ditto_core.camera import lift_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording
+from ditto_core.segment.articulated import apply_split, refine_poses, split_parts
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector
 from ditto_core.segment.prompts import Prompt, refine_mask
 from ditto_core.segment.propagate import color_veto, complete_edges, grow_mask, render_points, visible_mask
 from ditto_core.segment.report import FrameReport, SegmentationReport, SegmentationResult
-from ditto_core.segment.secondary import pick_secondary
+from ditto_core.segment.secondary import SecondaryPick, pick_secondary
 from ditto_core.segment.tabletop import plane_heights, segment_tabletop
 from ditto_core.segment.timing import estimate_time_steps
 from ditto_core.segment.track import (
     Track,
     above_table,
     choose_object,
+    drop_hand_steps,
     grow_to_table,
+    hidden_mask,
     make_track,
     object_mask,
+    on_surface,
     static_mask,
+    subsample,
     track_video,
 )
 
@@ -131,6 +137,20 @@ def segment_recording(
     obj_i = choose_object(tracks, cfg, warnings)
     obj = tracks[obj_i]
     object_source = "prompt" if obj.source == "prompt-object" else "auto"
+    # articulated objects: the moving part (drawer, door) is the object, its static carcass is not
+    carcass: Track | None = None
+    articulated = False
+    split = split_parts(recording, obj, cfg.parts)
+    if split is not None:
+        carcass = apply_split(split, obj, recording, rng, cfg)
+        refine_poses(obj, recording, cfg.parts, rng)
+        if carcass is not None:
+            tracks.append(carcass)
+            articulated = True
+            warnings.append(
+                f"the object's frame-0 segment has a static part ({int(split.static.sum())} px, a carcass): "
+                f"the moving part ({int(split.moving.sum())} px) is the object"
+            )
 
     # 4. timing
     timing = estimate_time_steps(
@@ -139,20 +159,30 @@ def segment_recording(
         cfg.timing,
         hand_motion=np.asarray(obj.hand_motion),
         speed=np.asarray(obj.speed) if len(obj.speed) == n else None,
+        carried=np.isin(np.arange(n), obj.carried),
     )
     ts = timing.time_steps
+    if ts.t_stop is not None and drop_hand_steps(obj, ts.t_stop):
+        warnings.append(f"after the release (frame {ts.t_stop}) the object no longer follows the hand")
     if ts.t_start is None and timing.source["t_start"] != "user":
         warnings.append("the manipulated object never moved: no t_start/t_stop estimated")
 
     # 5. the secondary object at the last step of the manipulation
     report(0.85, "secondary object")
     t_last = ts.t_stop if ts.t_stop is not None else n - 1
-    secondary = pick_secondary(recording, tracks, obj_i, t_last, video.hand_mask(t_last), plane, cfg, rng, warnings)
+    if articulated and not any(tr.source == "prompt-secondary" for tr in tracks):
+        # a drawer or door moves along its joint: no object receives it, and every segment next to it is furniture
+        secondary = SecondaryPick(None, float("nan"), "none")
+        warnings.append("articulated object (a static carcass and a moving part): no secondary object")
+    else:
+        secondary = pick_secondary(recording, tracks, obj_i, t_last, video.hand_mask(t_last), plane, cfg, rng, warnings)
     sec = tracks[secondary.index] if secondary.index is not None else None
     sec_distance, secondary_source = secondary.distance, secondary.source
     # 6. masks for every frame
     masks: dict[MaskKind, dict[int, np.ndarray]] = {k: {} for k in MaskKind}
     frames: list[FrameReport] = []
+    good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
+    hidden: list[int] = []
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
         depth = depth0 if t == 0 else recording.depth(t)
@@ -168,7 +198,11 @@ def segment_recording(
             if sec is not None and sec.source != "last-frame":
                 sil, zb = render_points(sec.points_at(t), K, cfg.propagate.splat_close)
                 sec_vis = visible_mask(sil, zb, depth, hm, cfg.propagate)
-            om = object_mask(obj, t, depth, heights, hm, sec_vis, K, cfg)
+            other = sec_vis
+            if carcass is not None:
+                carc = static_mask(carcass, depth, hm, cfg)
+                other = carc if other is None else other | carc
+            om = object_mask(obj, t, depth, heights, hm, other, K, cfg)
             if obj.colors.total and hand_colors.total:
                 rgb_t = rgb_cache[t] if t in rgb_cache else recording.rgb(t)
                 vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
@@ -177,6 +211,9 @@ def segment_recording(
                 sil, zb = render_points(obj.points_at(t), K, cfg.propagate.splat_close)
                 on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm
                 reclaim = color_veto(rgb_t, on_obj, hand_colors, obj.colors)
+                # ... and pixels of the hand mask lying on the rendered surface within a tight tolerance
+                # (a hand-coloured sponge, an arm mask that swallowed a pulled drawer): fingers lie in front
+                reclaim |= on_surface(sil, zb, depth, hm, cfg.reclaim_tolerance)
                 om = (om & ~vetoed) | reclaim
                 hm = (hm | vetoed) & ~reclaim
             sm = None
@@ -190,8 +227,18 @@ def segment_recording(
         om = complete_edges(om, depth, hm)
         if sm is not None:
             sm = complete_edges(sm & ~om, depth, hm | om)
+        hid = None
+        if good is not None and om.sum() < cfg.hidden_fraction * good[2]:
+            hid = hidden_mask(obj, good[0], good[1], t, hm, K, cfg)
+        if hid is not None:  # hidden in the hand: the last visible mask moved with the object's tracked motion
+            om = hid
+            hidden.append(t)
+            masks[MaskKind.HAND][t] = hm  # the hand is in front of it
+        else:
+            masks[MaskKind.HAND][t] = hm & ~om
+            if om.sum() >= cfg.hidden_fraction * obj.mask0.sum():
+                good = (t, subsample(lift_depth(depth, K, om)[0], 5000, rng), int(om.sum()))
         masks[MaskKind.OBJECT][t] = om
-        masks[MaskKind.HAND][t] = hm & ~om
         if sm is not None:
             masks[MaskKind.SECONDARY][t] = sm
         frames.append(
@@ -204,7 +251,13 @@ def segment_recording(
                 object_pixels=int(om.sum()),
                 secondary_pixels=int(sm.sum()) if sm is not None else 0,
                 inliers=int(obj.inliers[t]),
+                hidden=hid is not None,
             )
+        )
+    if hidden:
+        warnings.append(
+            f"frames {_ranges(hidden)}: the object is hidden in the hand; its mask there is the last visible one "
+            "moved with the tracked (hand-carried) motion, so it covers the hand in front of it"
         )
 
     # prompts on later frames correct that frame only
@@ -243,3 +296,17 @@ def segment_recording(
         object_motion=[np.asarray(T) for T in obj.poses],
     )
     return SegmentationResult(masks=masks, time_steps=ts, report=rep)
+
+
+def _ranges(frames: list[int]) -> str:
+    """'3-7, 9' for [3, 4, 5, 6, 7, 9]."""
+    out: list[str] = []
+    start = prev = frames[0]
+    for f in [*frames[1:], None]:
+        if f is not None and f == prev + 1:
+            prev = f
+            continue
+        out.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if f is not None:
+            start = prev = f
+    return ", ".join(out)

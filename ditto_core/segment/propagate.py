@@ -30,6 +30,7 @@ __all__ = [
     "visible_mask",
     "grow_mask",
     "track_step",
+    "split_static",
     "correspondences_3d",
     "complete_edges",
     "ColorModel",
@@ -47,6 +48,7 @@ class PropagateConfig:
     max_points: int = 1000  # correspondences per object and step (random subset)
     ransac_threshold: float = 0.006  # m, rigid-fit inlier distance
     ransac_iterations: int = 64
+    two_motion_fraction: float = 0.2  # a touched segment splits into static + moving parts of at least this share
     static_flow: float = 0.15  # px: an object whose flow is this small (90th percentile) did not move
     min_inliers: int = 25  # fewer: the object keeps its previous pose for this step
     model_points: int = 20000  # at most this many model points per object
@@ -201,17 +203,25 @@ def track_step(
     rng: np.random.Generator,
     *,
     check: tuple[np.ndarray, np.ndarray] | None = None,
+    prefer_moving: bool = False,
 ) -> RigidStep:
     """Rigid motion of the object visible in ``mask_a`` from frame a to frame b (flow + depth + RANSAC).
 
     ``check``: (A, B) correspondences of the object's own pixels; when given (the step was fitted on
     object + hand pixels), the step is only accepted if at least half of them agree with it.
+    ``prefer_moving``: the segment is touched by the hand; when its correspondences hold two rigid
+    motions, a static part and a moving one (the carcass and the pulled drawer of one frame-0
+    segment), follow the moving part: the manipulated object is what moves (:func:`split_static`).
     """
     A, B, mag = correspondences_3d(flow, depth_a, depth_b, mask_a, K, cfg, rng)
     if A.shape[0] < cfg.min_inliers:
         return RigidStep(np.eye(4), int(A.shape[0]), False)
     if check is None and mag < cfg.static_flow:
         return RigidStep(np.eye(4), int(A.shape[0]), True)  # at rest: skip the fit (and its noise)
+    if prefer_moving and check is None:
+        moving = split_static(A, B, cfg, rng)
+        if moving is not None:
+            return moving
     T, inl = fit_rigid(A, B, threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
     n_in = int(inl.sum())
     if n_in < cfg.min_inliers:
@@ -221,6 +231,28 @@ def track_step(
         if float(np.mean(res < 2 * cfg.ransac_threshold)) < 0.5:
             return RigidStep(np.eye(4), n_in, False)
     return RigidStep(T, n_in, True)
+
+
+def split_static(A: np.ndarray, B: np.ndarray, cfg: PropagateConfig, rng: np.random.Generator) -> RigidStep | None:
+    """The moving part's rigid step when correspondences ``A -> B`` ((N, 3) metres) hold a static part too.
+
+    Two-motion segmentation with one hypothesis known: the identity explains the static part (it
+    stays within ``ransac_threshold``); RANSAC on the rest finds the moving part. Returned only when
+    both parts hold at least ``two_motion_fraction`` of the correspondences and the moving part's
+    motion is larger than the fit threshold; None otherwise (one rigid object).
+    """
+    n = A.shape[0]
+    need = max(cfg.min_inliers, int(cfg.two_motion_fraction * n))
+    still = np.linalg.norm(B - A, axis=1) < cfg.ransac_threshold
+    if int(still.sum()) < need or int((~still).sum()) < need:
+        return None
+    T, inl = fit_rigid(A[~still], B[~still], threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
+    if int(inl.sum()) < need:
+        return None
+    Am = A[~still][inl]
+    if float(np.median(np.linalg.norm(Am @ T[:3, :3].T + T[:3, 3] - Am, axis=1))) < cfg.ransac_threshold:
+        return None
+    return RigidStep(T, int(inl.sum()), True)
 
 
 def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np.ndarray, np.ndarray]:

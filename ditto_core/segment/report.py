@@ -25,6 +25,7 @@ class FrameReport:
     object_pixels: int
     secondary_pixels: int
     inliers: int  # rigid-fit inliers of the object's step into this frame (0 at frame 0 / lost)
+    hidden: bool = False  # the object is hidden in the hand: its mask is the last visible one, moved
 
 
 @dataclass(frozen=True)

@@ -105,52 +105,85 @@ def pick_secondary(
 ) -> SecondaryPick:
     """The secondary object at the last step ``t_last`` (appendix heuristic); may append a track.
 
-    ``hand``: (H, W) bool hand mask of frame ``t_last``. A prompted secondary wins. A segment that was
-    not a separate first-frame segment becomes a static "last-frame" track appended to ``tracks``.
+    ``hand``: (H, W) bool hand mask of frame ``t_last``. A prompted secondary wins. Otherwise the
+    nearest *plausible* segment: a target is static scenery the object ended on, in or near, so a
+    segment is rejected when it is the static carcass of the (articulated) object (a part of the
+    object's own frame-0 cluster), or when it was not there in the hand-free frame 0 (its surface is
+    new: the moved object itself or the arm), or when it is farther than ``secondary_max_distance``
+    (``secondary_max_distance_known`` for a separate frame-0 segment, e.g. a bowl poured into).
+    None of them left: no secondary object (re-orienting a roll, opening a drawer). A segment that
+    was not a separate frame-0 segment becomes a static "last-frame" track appended to ``tracks``.
     """
     n = recording.num_frames
     K = recording.intrinsics
     obj = tracks[obj_i]
     sec_i: int | None = next((i for i, tr in enumerate(tracks) if tr.source == "prompt-secondary"), None)
-    sec_distance = float("nan")
-    secondary_source = "prompt" if sec_i is not None else "none"
-    if sec_i is None:
-        depth_l = recording.depth(t_last)
-        hand_l = hand
-        heights_l = plane_heights(depth_l, K, plane)
-        obj_l = object_mask(obj, t_last, depth_l, heights_l, hand_l, None, K, cfg)
-        excl = hand_l | cv2.dilate(obj_l.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-        table_l = segment_tabletop(depth_l, K, cfg.table, plane=plane, exclude=excl)
-        obj_pts = np.concatenate([obj.points_at(t_last, "sample"), lift_depth(depth_l, K, obj_l)[0]])
-        segs_l = [sg.mask for sg in table_l.segments]
-        # which first-frame object each last-step segment is (objects present from the start are preferred)
-        sils = {
-            i: render_points(tr.points_at(t_last), K, cfg.propagate.splat_close)[0]
-            for i, tr in enumerate(tracks)
-            if i != obj_i
-        }
-        owner: list[int | None] = []
-        for m in segs_l:
-            ov = {i: float((sil & m).sum()) / max(float(m.sum()), 1.0) for i, sil in sils.items()}
-            best = max(ov, key=lambda i: ov[i]) if ov else None
-            owner.append(best if best is not None and ov[best] >= 0.3 else None)
-        choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed)
-        d = choice.distances
-        known = [j for j in range(len(segs_l)) if owner[j] is not None and d[j] <= cfg.secondary_max_distance_known]
-        other = [j for j in range(len(segs_l)) if d[j] <= cfg.secondary_max_distance]
-        pick = min(known, key=lambda j: d[j]) if known else (min(other, key=lambda j: d[j]) if other else None)
-        if pick is not None:
-            seg_mask = segs_l[pick]
-            sec_distance = float(d[pick])
-            secondary_source = "auto"
-            if owner[pick] is not None:
-                sec_i = owner[pick]
-            else:  # not a first-frame segment (e.g. merged with the object there): a static last-frame mask
-                tr_new = make_track(seg_mask, recording.rgb(t_last), depth_l, K, "last-frame", rng, cfg)
-                if tr_new is not None:
-                    tr_new.poses = [np.eye(4)] * n
-                    tr_new.ref_depth = np.where(seg_mask, depth_l, np.inf).astype(np.float32)
-                    tracks.append(tr_new)
-                    sec_i = len(tracks) - 1
-                    warnings.append("the secondary object was not a separate segment in frame 0")
-    return SecondaryPick(sec_i, sec_distance, secondary_source)
+    if sec_i is not None:
+        return SecondaryPick(sec_i, float("nan"), "prompt")
+    depth_l = recording.depth(t_last)
+    depth_0 = recording.depth(0)
+    heights_l = plane_heights(depth_l, K, plane)
+    obj_l = object_mask(obj, t_last, depth_l, heights_l, hand, None, K, cfg)
+    excl = hand | cv2.dilate(obj_l.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    table_l = segment_tabletop(depth_l, K, cfg.table, plane=plane, exclude=excl)
+    obj_pts = np.concatenate([obj.points_at(t_last, "sample"), lift_depth(depth_l, K, obj_l)[0]])
+    segs_l = [sg.mask for sg in table_l.segments]
+    # which first-frame object each last-step segment is (objects present from the start are preferred)
+    sils = {
+        i: render_points(tr.points_at(t_last), K, cfg.propagate.splat_close)[0]
+        for i, tr in enumerate(tracks)
+        if i != obj_i
+    }
+    owner: list[int | None] = []
+    for m in segs_l:
+        ov = {i: float((sil & m).sum()) / max(float(m.sum()), 1.0) for i, sil in sils.items()}
+        best = max(ov, key=lambda i: ov[i]) if ov else None
+        owner.append(best if best is not None and ov[best] >= 0.3 else None)
+    choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed)
+    d = choice.distances
+    with np.errstate(invalid="ignore"):
+        tol = cfg.propagate.depth_tolerance + 0.02 * np.nan_to_num(depth_l) ** 2
+        unchanged = np.abs(depth_l - depth_0) < tol  # the same surface as in the hand-free frame 0
+    rejected: list[str] = []
+
+    def plausible(j: int) -> bool:
+        m = segs_l[j]
+        area = max(float(m.sum()), 1.0)
+        o = owner[j]
+        if o is not None:
+            if tracks[o].role == "carcass":
+                rejected.append("the static carcass of the manipulated object")
+                return False
+            return bool(d[j] <= cfg.secondary_max_distance_known)
+        if d[j] > cfg.secondary_max_distance:
+            return False
+        if (
+            float((m & obj.mask0).sum()) / area >= cfg.secondary_own_cluster
+            and float((m & unchanged).sum()) / area >= 0.5
+        ):
+            rejected.append("part of the manipulated object's frame-0 segment that stayed (a carcass or support)")
+            return False
+        if float((m & unchanged).sum()) / area < cfg.secondary_static_fraction:
+            rejected.append("not there in frame 0 (the moved object or the arm)")
+            return False
+        return True
+
+    ok = [j for j in range(len(segs_l)) if np.isfinite(d[j]) and plausible(j)]
+    known = [j for j in ok if owner[j] is not None]
+    pick = min(known, key=lambda j: d[j]) if known else (min(ok, key=lambda j: d[j]) if ok else None)
+    if pick is None:
+        if rejected:
+            warnings.append(f"no secondary object: the nearest segment was {rejected[0]}")
+        return SecondaryPick(None, float("nan"), "none")
+    if owner[pick] is not None:
+        return SecondaryPick(owner[pick], float(d[pick]), "auto")
+    # not a first-frame segment (e.g. merged with the object there): a static last-frame mask
+    seg_mask = segs_l[pick]
+    tr_new = make_track(seg_mask, recording.rgb(t_last), depth_l, K, "last-frame", rng, cfg)
+    if tr_new is None:
+        return SecondaryPick(None, float("nan"), "none")
+    tr_new.poses = [np.eye(4)] * n
+    tr_new.ref_depth = np.where(seg_mask, depth_l, np.inf).astype(np.float32)
+    tracks.append(tr_new)
+    warnings.append("the secondary object was not a separate segment in frame 0")
+    return SecondaryPick(len(tracks) - 1, float(d[pick]), "auto")

@@ -62,6 +62,7 @@ def estimate_time_steps(
     *,
     hand_motion: np.ndarray | None = None,
     speed: np.ndarray | None = None,
+    carried: np.ndarray | None = None,
 ) -> TimingEstimate:
     """Estimate ``t_start``/``t_stop``.
 
@@ -77,6 +78,9 @@ def estimate_time_steps(
         config: thresholds and user overrides.
         hand_motion: (N,) px, optional, NaN where unknown; entry t is the motion from frame t-1 to t.
         speed: (N,) metres, optional, the object's motion from frame t-1 to t (else from ``displacement``).
+        carried: (N,) bool, optional: the step into frame t was fitted on the holding hand's pixels (the
+            object hidden in the hand). Such a step cannot see the hand move relative to the object, so
+            a carried object that rests where it arrived and then moves again is the hand leaving it.
 
     Returns:
         A :class:`TimingEstimate`; ``t_start``/``t_stop`` are None when the object never moves.
@@ -107,7 +111,8 @@ def estimate_time_steps(
         else:
             t_start = prev
         # the end of motion: speed stays below threshold for rest_frames (after the peak displacement)
-        v = np.abs(np.diff(np.nan_to_num(x), prepend=x[0])) if speed is None else np.nan_to_num(speed)
+        # unknown speed (a lost step) is not rest
+        v = np.abs(np.diff(np.nan_to_num(x), prepend=x[0])) if speed is None else np.nan_to_num(speed, nan=np.inf)
         end = n - 1
         slow = v < cfg.speed_threshold
         x_top = float(np.max(xs))
@@ -125,15 +130,25 @@ def estimate_time_steps(
         if hand_motion is not None:  # the sharper cue: the hand moving relative to the object (flow)
             rel = np.asarray(hand_motion, dtype=np.float64)
             moving = np.nan_to_num(rel, nan=0.0) > cfg.hand_flow
-            before = [j for j in range(1, onset + 1) if moving[j]]
+            # the hand moving relative to the object before the onset is the approach, unless the object
+            # already moves then (a drawer starting slowly: the tracker lags behind it, not the hand)
+            v_pre = np.nan_to_num(speed, nan=0.0) if speed is not None else np.zeros(n)
+            before = [j for j in range(1, onset + 1) if moving[j] and v_pre[j] < cfg.speed_threshold]
             if before and before[-1] >= onset - 3 * cfg.max_lead:
                 t_start = min(before[-1] + 1, onset)
-            step = np.abs(np.diff(np.nan_to_num(x), prepend=0.0)) if speed is None else np.nan_to_num(speed)
+            step = np.abs(np.diff(np.nan_to_num(x), prepend=0.0)) if speed is None else np.nan_to_num(speed, nan=np.inf)
             x_max = float(np.nanmax(x))
+            hand_step = np.zeros(n, dtype=bool) if carried is None else np.asarray(carried, dtype=bool)
             for j in range(onset + 1, n):
+                if hand_step[j] and step[j] >= 2 * cfg.speed_threshold:
+                    # the step came from the hand, and the resting object moves with it again: the hand is leaving
+                    moving[j] = True
+                    if j + 1 < n and hand_step[j + 1]:
+                        moving[j + 1] = True
                 nxt_ok = j + 1 >= n or moving[j + 1] or not np.isfinite(rel[j + 1])
-                # a release leaves the object at rest; mid-carry flow glitches do not count
-                at_rest = step[j - 1] < 2 * cfg.speed_threshold and step[j] < 2 * cfg.speed_threshold
+                # a release starts from the object at rest (mid-carry flow glitches do not count); after it
+                # the object may still fall (a ball dropped into a cup), so only the step before counts
+                at_rest = step[j - 1] < 2 * cfg.speed_threshold
                 # ... near where it ends up (not the slow start of the carry)
                 arrived = np.nan_to_num(x[j - 1]) >= cfg.arrived_fraction * x_max
                 if moving[j] and nxt_ok and at_rest and arrived:

@@ -48,6 +48,9 @@ __all__ = [
     "above_table",
     "object_mask",
     "static_mask",
+    "hidden_mask",
+    "on_surface",
+    "drop_hand_steps",
     "choose_object",
 ]
 
@@ -60,6 +63,7 @@ class Track:
     model: np.ndarray  # (N, 3) first-frame camera points
     sample: np.ndarray  # (S, 3) subset for distances / displacement
     source: str = "auto"  # auto | prompt-object | prompt-secondary | last-frame
+    role: str = "segment"  # segment | carcass (the static part of the manipulated object's frame-0 segment)
     poses: list[np.ndarray] = field(default_factory=list)
     inliers: list[int] = field(default_factory=list)
     hand_distance: list[float] = field(default_factory=list)
@@ -212,6 +216,53 @@ def static_mask(tr: Track, depth: np.ndarray, exclude: np.ndarray, cfg: SegmentC
     return visible_mask(ref, z, depth, exclude, cfg.propagate) | (ref & ~valid_depth(depth) & ~exclude)
 
 
+def on_surface(
+    sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.ndarray, tolerance: float
+) -> np.ndarray:
+    """(H, W) bool pixels of ``within`` where the measured depth lies on the rendered surface (``zbuf``).
+
+    ``tolerance``: metres at 0 m depth, + 0.01 m per m^2 (sensor noise grows with depth).
+    """
+    with np.errstate(invalid="ignore"):
+        return sil & within & valid_depth(depth) & (np.abs(depth - zbuf) < tolerance + 0.01 * np.nan_to_num(depth) ** 2)
+
+
+def hidden_mask(
+    tr: Track, t_good: int, points_good: np.ndarray, t: int, hand: np.ndarray, K: Intrinsics, cfg: SegmentConfig
+) -> np.ndarray | None:
+    """The last visible object pixels (``points_good`` (N, 3), camera frame of ``t_good``) moved to frame t.
+
+    The track's motion from ``t_good`` to ``t`` (carried with the hand while held) moves the points; their
+    splat is the mask. None when the hand does not cover at least ``hidden_behind_hand`` of it (then the
+    object is not hidden by the hand but lost or out of view, and an empty mask is the honest answer).
+    """
+    if points_good.shape[0] == 0:
+        return None
+    M = tr.poses[t] @ np.linalg.inv(tr.poses[t_good])
+    sil, _ = render_points(points_good @ M[:3, :3].T + M[:3, 3], K, cfg.propagate.splat_close)
+    area = float(sil.sum())
+    if area == 0 or float((sil & hand).sum()) < cfg.hidden_behind_hand * area:
+        return None
+    return sil
+
+
+def drop_hand_steps(tr: Track, after: int) -> list[int]:
+    """Undo the steps after frame ``after`` (the release) that came from the holding hand; returns them.
+
+    Once released, the object no longer moves with the hand: a step fitted on hand pixels there is the
+    hand leaving (a charger in its socket stays when the fist opens), so the object rests instead.
+    """
+    dropped = [t for t in tr.carried if t > after]
+    if not dropped:
+        return []
+    new = list(tr.poses[: after + 1])
+    for t in range(after + 1, len(tr.poses)):
+        step = tr.poses[t] @ np.linalg.inv(tr.poses[t - 1])
+        new.append(new[-1] if t in dropped else step @ new[-1])
+    tr.poses = new
+    return dropped
+
+
 def choose_object(tracks: list[Track], cfg: SegmentConfig, warnings: list[str]) -> int:
     """The prompted object, else the touched segment that moved the most, else the most moved one."""
     for i, tr in enumerate(tracks):
@@ -284,10 +335,12 @@ def track_video(
             rgb_cache[t] = rgb
         fl = flow(prev_rgb, rgb)
         rendered = []
+        lost: set[int] = set()
         agree = np.zeros(depth.shape, dtype=bool)
         for tr in tracks:
             assert tr.vis is not None
-            step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng)
+            touched = bool(tr.hand_distance) and np.nan_to_num(tr.hand_distance[-1], nan=np.inf) < cfg.contact_distance
+            step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng, prefer_moving=touched)
             if step.inliers < cfg.carry_min_inliers and held(tr, prev_hand, cfg):
                 # the hand hides the object: it moves with the hand that holds it (paper: "hand occlusions")
                 last_sil = tr.sil if tr.sil is not None else tr.vis
@@ -312,12 +365,14 @@ def track_video(
                 tr.coasting = 0
             else:
                 T = tr.poses[-1]
+                lost.add(id(tr))
                 if len(tr.poses) >= 2 and tr.coasting < cfg.max_coast:
                     # flow lost a fast-moving object (several cm per frame): keep its last velocity
                     last = tr.poses[-1] @ np.linalg.inv(tr.poses[-2])
                     if np.linalg.norm(last[:3, 3]) > cfg.coast_min_speed:
                         T = last @ tr.poses[-1]
                         tr.coasting += 1
+                        lost.discard(id(tr))
             tr.poses.append(T)
             tr.inliers.append(step.inliers)
             sil, zb = render_points(tr.points_at(t), K, cfg.propagate.splat_close)
@@ -345,7 +400,8 @@ def track_video(
             tr.vis = grow_mask(seeds[i], region & ~veto & ~others, depth, cfg.propagate, edges=edges)
             cur = tr.points_at(t, "sample")
             prev = tr.sample @ tr.poses[t - 1][:3, :3].T + tr.poses[t - 1][:3, 3]
-            tr.speed.append(float(np.max(np.linalg.norm(cur - prev, axis=1))))
+            # a lost step (no fit, no coasting) says nothing about the speed: NaN, not "at rest"
+            tr.speed.append(float("nan") if id(tr) in lost else float(np.max(np.linalg.norm(cur - prev, axis=1))))
             tr.displacement.append(float(np.max(np.linalg.norm(cur - tr.sample, axis=1))))
             tr.hand_distance.append(nearest_distance(hp, cur))
         prev_rgb, prev_depth, prev_hand = rgb, depth, hand.mask

@@ -90,9 +90,11 @@ TABLE, OBJECT, TRAY, HAND, SLEEVE = 1, 2, 3, 4, 5
 
 
 def demo(
-    *, n: int = 40, width: int = 320, height: int = 240, seed: int = 0, noise: float = 0.001
+    *, n: int = 40, width: int = 320, height: int = 240, seed: int = 0, noise: float = 0.001, tray: bool = True
 ) -> tuple[Recording, dict]:
     """A pick-and-place demonstration; returns the recording and ground truth.
+
+    ``tray=False``: no secondary object; the object is put down on the bare table instead.
 
     Ground truth: ``masks`` {MaskKind: {frame: bool}}, ``t_start``, ``t_stop``, ``T_w_o`` per frame.
     """
@@ -102,7 +104,7 @@ def demo(
     obj_half = np.array([0.03, 0.025, 0.05])
     start = np.array([-0.08 + 0.02 * rng.standard_normal(), 0.0, obj_half[2]])
     tray_c = np.array([0.1, 0.02, 0.015])
-    end = tray_c + np.array([0, 0, 0.015 + obj_half[2]])
+    end = tray_c + np.array([0, 0, 0.015 + obj_half[2]]) if tray else np.array([0.1, 0.02, obj_half[2]])
     t_grasp, t_release = int(0.3 * n), int(0.75 * n)
     poses, hand_pos = [], []
     for i in range(n):
@@ -135,7 +137,11 @@ def demo(
         boxes = [
             Box(np.array([0.4, 0.4, 0.01]), _pose(np.eye(3), [0, 0, -0.01]), np.array([150, 110, 70]), 0.03, TABLE),
             Box(obj_half, poses[i], np.array([40, 90, 200]), 0.012, OBJECT),
-            Box(np.array([0.07, 0.06, 0.015]), _pose(np.eye(3), tray_c), np.array([60, 170, 60]), 0.02, TRAY),
+            *(
+                [Box(np.array([0.07, 0.06, 0.015]), _pose(np.eye(3), tray_c), np.array([60, 170, 60]), 0.02, TRAY)]
+                if tray
+                else []
+            ),
             Box(np.array([0.01, 0.035, 0.04]), _pose(R, hp), np.array([222, 173, 143]), 0.0, HAND),
             Box(
                 np.array([0.25, 0.025, 0.03]),

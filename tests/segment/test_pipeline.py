@@ -57,6 +57,19 @@ def test_object_prompt_overrides_the_automatic_choice(synth_demo) -> None:
 
 
 @pytest.mark.slow
+def test_no_secondary_object_when_the_object_ends_on_the_bare_table() -> None:
+    from .synth import demo
+
+    rec, gt = demo(n=30, width=256, height=192, seed=1, tray=False)
+    res = segment_recording(rec)
+    assert res.report.secondary_source == "none"
+    assert not any(m.any() for m in res.masks[MaskKind.SECONDARY].values())
+    assert abs(res.time_steps.t_stop - gt["t_stop"]) <= 2
+    obj = [iou(res.masks[MaskKind.OBJECT][i], gt["masks"][MaskKind.OBJECT][i]) for i in range(rec.num_frames)]
+    assert np.mean(obj) >= 0.8, np.round(obj, 2)
+
+
+@pytest.mark.slow
 def test_benchmark_episode_with_hand_occlusion(tmp_path) -> None:
     make = importlib.import_module("ditto_core.bench.make")
     from ditto_core.segment.evaluate import evaluate_episode

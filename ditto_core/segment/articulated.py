@@ -1,0 +1,245 @@
+"""Articulated objects: split the moving part (drawer, door) from the static carcass of one segment.
+
+In the hand-free frame 0 a drawer front or a cabinet door is flush with its carcass, so the tabletop
+clustering returns one segment for both. The manipulated object is what moves: while the hand
+touches the segment the tracker follows its moving part (:func:`~ditto_core.segment.propagate.split_static`);
+afterwards every frame-0 pixel of the segment is tested against two hypotheses in frames where the
+tracked part has moved well away: *static* (the pixel's 3D point stays where it was) and *moving*
+(the point moves with the track). A point is consistent with a hypothesis in a frame when the
+measured depth at its projection agrees with the hypothesis' depth and the hand does not cover it;
+the hypothesis with more consistent frames labels the pixel. When both parts are substantial the
+track keeps the moving pixels as its model and the static ones become a ``carcass`` track that
+stays put, is cut out of the object's masks and is never taken as the secondary object.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ditto_core.camera import Intrinsics, lift_pixels, project_points, valid_depth
+from ditto_core.recording import Recording
+from ditto_core.segment.config import PartConfig, SegmentConfig
+from ditto_core.segment.track import Track, make_track, subsample
+
+__all__ = ["PartSplit", "part_votes", "refine_motion", "split_parts", "apply_split", "refine_poses"]
+
+
+@dataclass(frozen=True)
+class PartSplit:
+    """Result of :func:`split_parts`: frame-0 masks (H, W) bool of the two parts."""
+
+    moving: np.ndarray
+    static: np.ndarray
+    frames: list[int]  # the test frames
+
+
+def part_votes(
+    points: np.ndarray,
+    motions: list[np.ndarray],
+    depths: list[np.ndarray],
+    hands: list[np.ndarray],
+    K: Intrinsics,
+    tolerance: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per point, in how many frames the static and the moving hypothesis agree with the measured depth.
+
+    Args:
+        points: (N, 3) metres, frame-0 camera frame.
+        motions: per test frame, (4, 4) the moving part's motion from frame 0 (``p_t = M @ p_0``).
+        depths: per test frame, (H, W) metres (NaN/0 invalid).
+        hands: per test frame, (H, W) bool hand masks (a covered point votes for neither).
+        tolerance: metres at 1 m (+ 0.02 m per m^2 of depth).
+
+    Returns:
+        (static_votes, moving_votes), each (N,) int.
+    """
+    s_votes = np.zeros(points.shape[0], dtype=np.int64)
+    m_votes = np.zeros(points.shape[0], dtype=np.int64)
+    for M, depth, hand in zip(motions, depths, hands, strict=True):
+        h, w = depth.shape
+        vd = valid_depth(depth)
+        for votes, T in ((s_votes, np.eye(4)), (m_votes, M)):
+            Q = points @ T[:3, :3].T + T[:3, 3]
+            uv = np.round(project_points(Q, K))
+            ok = np.isfinite(uv).all(axis=1) & (Q[:, 2] > 0)
+            u = np.where(ok, uv[:, 0], -1).astype(np.int64)
+            v = np.where(ok, uv[:, 1], -1).astype(np.int64)
+            ok &= (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            idx = np.nonzero(ok)[0]
+            z = depth[v[idx], u[idx]]
+            good = vd[v[idx], u[idx]] & ~hand[v[idx], u[idx]]
+            with np.errstate(invalid="ignore"):
+                good &= np.abs(z - Q[idx, 2]) < tolerance + 0.02 * Q[idx, 2] ** 2
+            votes[idx[good]] += 1
+    return s_votes, m_votes
+
+
+def _static_consistent(points: np.ndarray, depth: np.ndarray, K: Intrinsics, tolerance: float) -> np.ndarray:
+    """(N,) bool: the measured depth at each frame-0 point's own pixel still agrees with it (it did not move)."""
+    s, _ = part_votes(points, [np.eye(4)], [depth], [np.zeros(depth.shape, dtype=bool)], K, tolerance)
+    return s > 0
+
+
+def refine_motion(
+    points: np.ndarray,
+    T_init: np.ndarray,
+    depth0: np.ndarray,
+    depth: np.ndarray,
+    K: Intrinsics,
+    tolerance: float,
+    rng: np.random.Generator,
+    *,
+    iterations: int = 8,
+    max_points: int = 1500,
+    max_target: int = 8000,
+) -> tuple[np.ndarray, float]:
+    """Re-fit a moving part's motion from frame 0 to the depth of frame t by trimmed point-to-point ICP.
+
+    The per-step flow fit lags behind a part that starts slowly (a few mm per frame look static next
+    to the carcass); registering the part's frame-0 points directly against the pixels of frame t
+    whose depth changed since frame 0 removes the accumulated lag. ``points`` (N, 3) frame-0 camera
+    frame, ``T_init`` (4, 4) the tracked motion. Returns (motion, inlier fraction); the initial
+    motion when there is too little changed surface near the part.
+    """
+    from ditto_core.segment.propagate import _kabsch
+
+    src = points if points.shape[0] <= max_points else points[rng.choice(points.shape[0], max_points, replace=False)]
+    h, w = depth.shape
+    uv = project_points(src @ T_init[:3, :3].T + T_init[:3, 3], K)
+    uv = uv[np.isfinite(uv).all(axis=1)]
+    if uv.shape[0] < 20:
+        return T_init, 0.0
+    pad = 40
+    u0, u1 = int(max(uv[:, 0].min() - pad, 0)), int(min(uv[:, 0].max() + pad, w - 1))
+    v0, v1 = int(max(uv[:, 1].min() - pad, 0)), int(min(uv[:, 1].max() + pad, h - 1))
+    if u1 <= u0 or v1 <= v0:
+        return T_init, 0.0
+    sl = (slice(v0, v1 + 1), slice(u0, u1 + 1))
+    d, d0 = depth[sl], depth0[sl]
+    with np.errstate(invalid="ignore"):
+        changed = valid_depth(d) & ~(np.abs(d - d0) < tolerance + 0.02 * np.nan_to_num(d) ** 2)
+    vs, us = np.nonzero(changed)
+    if us.size < 50:
+        return T_init, 0.0
+    if us.size > max_target:
+        sel = rng.choice(us.size, max_target, replace=False)
+        vs, us = vs[sel], us[sel]
+    tgt = lift_pixels(np.stack([us + u0, vs + v0], axis=1).astype(np.float64), d[vs, us].astype(np.float64), K)
+    tree = cKDTree(tgt)
+    T = T_init.copy()
+    frac = 0.0
+    for it in range(iterations):
+        thr = 0.04 * (1 - it / iterations) + 0.01 * it / iterations
+        Q = src @ T[:3, :3].T + T[:3, 3]
+        dist, j = tree.query(Q, k=1)
+        keep = dist < thr
+        frac = float(keep.mean())
+        if keep.sum() < 30:
+            return T_init, 0.0
+        T = _kabsch(Q[keep][None], tgt[j[keep]][None])[0] @ T
+    return T, frac
+
+
+def split_parts(
+    recording: Recording,
+    obj: Track,
+    cfg: PartConfig | None = None,
+) -> PartSplit | None:
+    """Test the manipulated object's frame-0 segment for a static part (see the module docstring).
+
+    Returns None when the tracked part did not move far enough or the segment is one rigid object.
+    """
+    cfg = cfg or PartConfig()
+    disp = np.nan_to_num(np.asarray(obj.displacement, dtype=np.float64))
+    top = float(disp.max()) if disp.size else 0.0
+    if top < cfg.min_motion:
+        return None
+    # the earliest frames where the part has clearly moved: far enough to tell the hypotheses apart, early
+    # enough that the track has not drifted (a rotation error of a degree moves a 40 cm door front by 7 mm)
+    cand = [t for t in range(disp.size) if disp[t] >= max(cfg.min_motion, cfg.motion_fraction * top)]
+    frames = cand[: cfg.frames]
+    K = recording.intrinsics
+    depth0 = recording.depth(0)
+    vs, us = np.nonzero(obj.mask0 & valid_depth(depth0))
+    if us.size < 50:
+        return None
+    P = lift_pixels(np.stack([us, vs], axis=1).astype(np.float64), depth0[vs, us].astype(np.float64), K)
+    depths = [recording.depth(t) for t in frames]
+    rng = np.random.default_rng(0)
+    motions = []
+    for t, d in zip(frames, depths, strict=True):  # the moving hypothesis: the tracked motion, re-fitted to depth
+        free = ~_static_consistent(P, d, K, cfg.depth_tolerance)
+        motions.append(refine_motion(P[free], obj.poses[t], depth0, d, K, cfg.depth_tolerance, rng)[0])
+    s_votes, m_votes = part_votes(
+        P,
+        motions,
+        depths,
+        # no hand masks: the depth-change fallback takes a pulled drawer for an arm, and a point whose depth
+        # agrees with a hypothesis is evidence for it whatever covers it
+        [np.zeros(depth0.shape, dtype=bool)] * len(frames),
+        K,
+        cfg.depth_tolerance,
+    )
+    static = (s_votes > m_votes) & (s_votes > 0)
+    moving = m_votes > s_votes
+    if static.mean() < cfg.min_fraction or moving.mean() < cfg.min_fraction:
+        return None
+    ms, mm = np.zeros(depth0.shape, dtype=bool), np.zeros(depth0.shape, dtype=bool)
+    ms[vs[static], us[static]] = True
+    mm[vs[moving], us[moving]] = True
+    # pixels that voted for neither (hidden in every test frame) join the part around them
+    k = np.ones((5, 5), np.uint8)
+    mm = cv2.morphologyEx(mm.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool) & obj.mask0 & ~ms
+    ms = cv2.morphologyEx(ms.astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~mm
+    return PartSplit(moving=mm, static=ms, frames=frames)
+
+
+def refine_poses(obj: Track, recording: Recording, cfg: PartConfig, rng: np.random.Generator) -> int:
+    """Re-fit the moving part's poses (from frame 0) to every frame's depth once it has moved; returns how many.
+
+    Each frame starts from the previous re-fitted pose times the tracked step, so the flow gives the
+    motion and the depth removes its lag; frames before the part moved keep their tracked pose.
+    """
+    depth0 = recording.depth(0)
+    K = recording.intrinsics
+    new = list(obj.poses)
+    count = 0
+    for t in range(1, len(obj.poses)):
+        init = obj.poses[t] @ np.linalg.inv(obj.poses[t - 1]) @ new[t - 1]
+        moved = float(np.max(np.linalg.norm(obj.sample @ init[:3, :3].T + init[:3, 3] - obj.sample, axis=1)))
+        if moved < 2 * cfg.depth_tolerance:
+            new[t] = init
+            continue
+        T, frac = refine_motion(obj.model, init, depth0, recording.depth(t), K, cfg.depth_tolerance, rng)
+        new[t] = T if frac >= 0.5 else init
+        count += frac >= 0.5
+    obj.poses = new
+    return count
+
+
+def apply_split(
+    split: PartSplit,
+    obj: Track,
+    recording: Recording,
+    rng: np.random.Generator,
+    cfg: SegmentConfig,
+) -> Track | None:
+    """Re-model ``obj`` from the moving part's pixels; return the carcass track (static, role ``carcass``)."""
+    K = recording.intrinsics
+    rgb0, depth0 = recording.rgb(0), recording.depth(0)
+    vs, us = np.nonzero(split.moving & valid_depth(depth0))
+    pts = lift_pixels(np.stack([us, vs], axis=1).astype(np.float64), depth0[vs, us].astype(np.float64), K)
+    obj.mask0 = split.moving
+    obj.model = subsample(pts, obj.model.shape[0], rng)
+    obj.sample = subsample(pts, obj.sample.shape[0], rng)
+    carcass = make_track(split.static, rgb0, depth0, K, "auto", rng, cfg)
+    if carcass is None:
+        return None
+    carcass.role = "carcass"
+    carcass.poses = [np.eye(4)] * recording.num_frames
+    carcass.ref_depth = np.where(split.static, depth0, np.inf).astype(np.float32)
+    return carcass

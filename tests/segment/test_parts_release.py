@@ -1,0 +1,138 @@
+"""Articulated parts (static carcass vs moving part), release timing cues, hidden-object masks."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ditto_core.camera import Intrinsics, lift_pixels
+from ditto_core.segment.articulated import part_votes
+from ditto_core.segment.config import SegmentConfig
+from ditto_core.segment.propagate import PropagateConfig, render_points, split_static
+from ditto_core.segment.timing import estimate_time_steps
+from ditto_core.segment.track import Track, drop_hand_steps, hidden_mask
+
+K = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
+
+
+def _translation(t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T
+
+
+def _rot_y(a: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = np.cos(a), np.sin(a)
+    T[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    return T
+
+
+def test_split_static_follows_the_moving_part() -> None:
+    rng = np.random.default_rng(0)
+    cfg = PropagateConfig()
+    A = rng.uniform(-0.2, 0.2, size=(600, 3)) + [0, 0, 0.8]
+    M = _rot_y(0.05) @ _translation([0.0, 0.0, -0.02])  # the door swings / the drawer is pulled
+    B = A.copy()
+    B[:250] = A[:250] @ M[:3, :3].T + M[:3, 3]  # the moving part; the rest (the carcass) stays
+    B += rng.normal(scale=0.001, size=B.shape)
+    step = split_static(A, B, cfg, rng)
+    assert step is not None and step.ok and step.inliers >= 200
+    assert np.allclose(step.T, M, atol=5e-3)
+    # one rigid object (everything moves) or everything static: no split
+    assert split_static(A, A @ M[:3, :3].T + M[:3, 3], cfg, rng) is None
+    assert split_static(A, A + rng.normal(scale=0.001, size=A.shape), cfg, rng) is None
+    # a small moving fringe (a few hand pixels) does not split a static object
+    C = A.copy()
+    C[:40] += [0.05, 0, 0]
+    assert split_static(A, C, cfg, rng) is None
+
+
+def test_part_votes_separate_carcass_and_drawer() -> None:
+    # frame 0: a wall at 1.0 m (the carcass) with a drawer front flush in its middle; later the drawer
+    # is pulled 10 cm towards the camera. Depth maps are rendered from the points (z-buffer).
+    h, w = K.height, K.width
+    us, vs = np.meshgrid(np.arange(w), np.arange(h))
+    drawer = (us > 50) & (us < 110) & (vs > 40) & (vs < 80)
+    uv = np.stack([us.ravel(), vs.ravel()], axis=1).astype(np.float64)
+    P = lift_pixels(uv, np.full(uv.shape[0], 1.0), K)
+    is_drawer = drawer.ravel()
+    depths, hands, motions = [], [], []
+    for pull in (0.06, 0.08, 0.1):
+        M = _translation([0.0, 0.0, -pull])
+        Q = P.copy()
+        Q[is_drawer] = P[is_drawer] @ M[:3, :3].T + M[:3, 3]
+        _, zb = render_points(Q, K, close=3)
+        zb[~np.isfinite(zb)] = np.nan
+        depths.append(zb)
+        hand = np.zeros((h, w), bool)
+        hand[60:80, 70:90] = True  # the hand on the handle covers part of the drawer
+        hands.append(hand)
+        motions.append(M)
+    s, m = part_votes(P, motions, depths, hands, K, tolerance=0.01)
+    static = (s > m) & (s > 0)
+    moving = m > s
+    # the carcass votes static (except where the pulled drawer hides it), the drawer votes moving
+    assert moving[is_drawer].mean() > 0.85 and not moving[~is_drawer].any()
+    assert static[~is_drawer].mean() > 0.6 and not static[is_drawer].any()
+
+
+def test_release_of_a_dropped_object_and_of_one_hidden_in_the_hand() -> None:
+    n, grasp, release = 40, 10, 28
+    d = np.full(n, 0.005)
+    d[:grasp] = np.linspace(0.3, 0.01, grasp)
+    s = np.clip((np.arange(n) - grasp - 1) / (release - 4 - grasp - 1), 0, 1)
+    x = 0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    rel = np.full(n, 0.2)
+    rel[4 : grasp + 1] = 8.0
+    rel[:4] = np.nan
+    # a ball dropped into a cup: the hand opens at the release and the ball falls (fast) for 3 frames
+    xd = x.copy()
+    xd[release + 1 : release + 4] += np.cumsum([0.01, 0.02, 0.03])
+    xd[release + 4 :] = xd[release + 3]
+    reld = rel.copy()
+    reld[release + 1 :] = 10.0
+    speed = np.abs(np.diff(xd, prepend=0.0))
+    est = estimate_time_steps(d, xd, hand_motion=reld, speed=speed)
+    assert est.time_steps.t_stop == release
+    # the object hidden in a fist: the steps came from the hand's pixels, which then carry it away again
+    xh = x.copy()
+    xh[release + 1 : release + 4] += 0.03 * np.arange(1, 4)  # ... until the track loses it
+    xh[release + 4 :] = xh[release + 3]
+    carried = np.zeros(n, bool)
+    carried[grasp + 2 :] = True
+    speed_h = np.abs(np.diff(xh, prepend=0.0))
+    est_h = estimate_time_steps(d, xh, hand_motion=rel, speed=speed_h, carried=carried)
+    assert est_h.time_steps.t_stop == release
+    # without the carried flags the hand-only cue never sees the release
+    assert estimate_time_steps(d, xh, hand_motion=rel, speed=speed_h).time_steps.t_stop != release
+
+
+def _track(n: int) -> Track:
+    pts = np.array([[0.0, 0.0, 0.6], [0.01, 0.0, 0.6], [0.0, 0.01, 0.6]])
+    return Track(mask0=np.zeros((K.height, K.width), bool), model=pts, sample=pts, poses=[np.eye(4)] * n)
+
+
+def test_drop_hand_steps_keeps_the_released_object_at_rest() -> None:
+    tr = _track(8)
+    tr.poses = [_translation([0.01 * t, 0, 0]) for t in range(8)]
+    tr.carried = [2, 3, 6, 7]
+    assert drop_hand_steps(tr, 5) == [6, 7]
+    assert np.allclose(tr.poses[5], tr.poses[6]) and np.allclose(tr.poses[7], tr.poses[5])
+    assert np.allclose(tr.poses[3][:3, 3], [0.03, 0, 0])  # before the release nothing changes
+    assert drop_hand_steps(tr, 7) == []
+
+
+def test_hidden_mask_moves_the_last_visible_pixels_behind_the_hand() -> None:
+    cfg = SegmentConfig()
+    tr = _track(3)
+    tr.poses = [np.eye(4), np.eye(4), _translation([0.03, 0.0, 0.0])]
+    us, vs = np.meshgrid(np.arange(60, 80), np.arange(50, 70))
+    good = lift_pixels(np.stack([us.ravel(), vs.ravel()], 1).astype(np.float64), np.full(us.size, 0.6), K)
+    hand = np.zeros((K.height, K.width), bool)
+    hand[45:75, 65:95] = True  # the fist, where the object moved to (3 cm = 10 px to the right)
+    m = hidden_mask(tr, 1, good, 2, hand, K, cfg)
+    assert m is not None
+    ys, xs = np.nonzero(m)
+    assert abs(xs.mean() - 79.5) < 1.5 and abs(ys.mean() - 59.5) < 1.5
+    # not behind the hand: no invented mask
+    assert hidden_mask(tr, 1, good, 2, np.zeros_like(hand), K, cfg) is None
