@@ -143,6 +143,10 @@ class PlanConfig:
     contact_speed: float = 0.2  # ... for the grasp approach, the follow and the retreat
     max_grasps_tried: int = 60  # ranked grasps checked for reachability before giving up
     time_budget: float = 3.0  # seconds of IK for the reachability filter
+    posture_seeds: int = 4  # pre-grasp IK seeds per hand orientation (redundant elbow / wrist postures)
+    good_margin: float = 0.15  # radians of joint-limit margin along the whole path that ends the search
+    lift_height: float = 0.03  # metres: a pick-up rises straight this high before the path moves sideways
+    palm_clearance: float = 0.005  # metres: obstacle points this close to the palm along the path reject it
 
 
 @dataclass(frozen=True)
@@ -165,6 +169,79 @@ class MotionPlan:
     grasp_index: int
     tried: int
     rejections: dict[str, int]
+    joint_margin: float = float("nan")  # radians: the smallest distance to a joint limit along the whole plan
+
+
+def _posture_seeds(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> list[np.ndarray]:
+    """``q`` and up to ``n - 1`` postures that differ in the redundant elbow angle and the last wrist
+    joints (clipped into the limits): IK seeded from them lands on different points of the self-motion
+    manifold, so a path that runs into a wrist limit from one has room from another."""
+    out = [np.asarray(q, dtype=np.float64)]
+    offsets = [
+        np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.4]),
+        np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.4]),
+        np.array([0.0, 0.0, 0.8, 0.0, -0.8, 0.0, 0.0]),
+        np.array([0.0, 0.0, -0.8, 0.0, 0.8, 0.0, 0.0]),
+        np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.6, 0.0]),
+    ]
+    for d in offsets[: max(n - 1, 0)]:
+        out.append(np.clip(out[0] + d, lo + 0.05, hi - 0.05))
+    return out
+
+
+def _lift_off(dense: np.ndarray, cfg: PlanConfig) -> np.ndarray:
+    """Clear the support first: when the follow path starts by moving the hand sideways while it is
+    within ``cfg.lift_height`` of its start height, that start is replaced by a straight rise along
+    +z (the table normal, arm base frame) to the height the path reaches there, then the path.
+
+    Only the first waypoints whose height gain is below ``lift_height`` are touched, and only when the
+    path rises at all (an articulated pull that stays level is left as it is)."""
+    z0 = float(dense[0, 2, 3])
+    rise = dense[:, 2, 3] - z0
+    if len(dense) < 3 or rise.max() < cfg.lift_height:
+        return dense
+    k = int(np.argmax(rise >= cfg.lift_height))  # first waypoint at the lift height
+    lateral = float(np.linalg.norm(dense[k, :2, 3] - dense[0, :2, 3]))
+    if lateral < cfg.lift_height:  # already (nearly) vertical
+        return dense
+    up = dense[0].copy()
+    up[2, 3] = dense[k, 2, 3]
+    up[:3, :3] = dense[0, :3, :3]
+    head = interpolate_poses(np.stack([dense[0], up]), max_step=cfg.max_step, max_angle=cfg.max_angle)
+    bridge = interpolate_poses(np.stack([up, dense[k]]), max_step=cfg.max_step, max_angle=cfg.max_angle)
+    return np.concatenate([head, bridge[1:], dense[k + 1 :]])
+
+
+class _PalmCheck:
+    """Does the Panda palm (box behind the finger bases, tcp frame: |x| <= 3.5 cm, |y| <= 10.5 cm,
+    z in [-15.5, -4.5] cm) come within ``clearance`` of an obstacle point at any of the poses?"""
+
+    def __init__(self, obstacles: np.ndarray, clearance: float) -> None:
+        from scipy.spatial import cKDTree
+
+        self.tree = cKDTree(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+        self.clearance = float(clearance)
+        step = 0.012
+        xs = np.linspace(-0.035, 0.035, int(np.ceil(0.07 / step)) + 1)
+        ys = np.linspace(-0.105, 0.105, int(np.ceil(0.21 / step)) + 1)
+        zs = np.linspace(-0.155, -0.045, int(np.ceil(0.11 / step)) + 1)
+        X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
+        P = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+        on = (np.abs(P[:, 0]) > 0.0349) | (np.abs(P[:, 1]) > 0.1049) | (P[:, 2] < -0.1549) | (P[:, 2] > -0.0451)
+        self.local = P[on]  # the box's surface, samples at most ``step`` apart
+        # a sample stands for the surface patch around it (half-diagonal < step / sqrt(2))
+        self.radius = self.clearance + step / np.sqrt(2)
+
+    def __call__(self, poses: np.ndarray) -> bool:
+        """True when an obstacle is near the palm at a pose more than 2 cm from the first (the grasp
+        pose and its straight approach are checked by the grasp sampler with its own margin)."""
+        far = np.linalg.norm(poses[:, :3, 3] - poses[0, :3, 3], axis=1) > 0.02
+        poses = poses[far]
+        if len(poses) == 0:
+            return False
+        pts = np.einsum("tij,nj->tni", poses[:, :3, :3], self.local) + poses[:, None, :3, 3]
+        d, _ = self.tree.query(pts.reshape(-1, 3), k=1, distance_upper_bound=self.radius)
+        return bool(np.any(d < self.radius))
 
 
 def _rot_z_pi() -> np.ndarray:
@@ -183,6 +260,7 @@ def plan_motion(
     q_via: np.ndarray | None = None,
     config: PlanConfig | None = None,
     ik_config: object | None = None,
+    obstacles: np.ndarray | None = None,
 ) -> MotionPlan:
     """Pick the first ranked grasp whose pre-grasp, grasp and every follow waypoint are reachable.
 
@@ -193,6 +271,9 @@ def plan_motion(
         q_start: (7,) the arm's current configuration.
         q_via: (V, 7) joint waypoints of the free motion before the pre-grasp (e.g. unfolding the arm
             from its observation pose); the pre-grasp IK is seeded from the last one.
+        obstacles: (M, 3) observed scene points (base frame) that do not move with the object (the live
+            cloud without the object's mask); a variant whose palm comes within ``palm_clearance`` of one
+            anywhere along the follow path (a mug tipped over a bowl with the hand inside it) is rejected.
     Raises:
         NoReachableGrasp: no grasp passed (the message counts the reasons).
     """
@@ -208,58 +289,94 @@ def plan_motion(
     via = np.zeros((0, 7)) if q_via is None else np.asarray(q_via, dtype=np.float64).reshape(-1, 7)
     q_seed = via[-1] if len(via) else q_start
     rejections: dict[str, int] = {}
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the budget means the same on a loaded machine
     quick = IKConfig(**{**ikc.__dict__, "restarts": 2})
+    lo = np.asarray(kin.lower)  # type: ignore[attr-defined]
+    hi = np.asarray(kin.upper)  # type: ignore[attr-defined]
+    seeds = _posture_seeds(q_seed, lo, hi, cfg.posture_seeds)
+    palm_hits = _PalmCheck(obstacles, cfg.palm_clearance) if obstacles is not None and len(obstacles) else None
     tried = 0
+
+    def candidate(Tg: np.ndarray, seed: np.ndarray) -> tuple[float, tuple[np.ndarray, ...]]:
+        T_pre = offset_along_approach(Tg, cfg.pregrasp_distance)
+        pre = solve_ik(kin, T_pre, q_seed=seed, config=quick, posture=seed)  # type: ignore[arg-type]
+        T_obj_ee = np.linalg.inv(T_bo[0]) @ Tg
+        ee = np.einsum("tij,jk->tik", T_bo, T_obj_ee)
+        dense_in = interpolate_poses(np.stack([T_pre, Tg]), max_step=cfg.max_step, max_angle=cfg.max_angle)
+        q_in = solve_path(kin, dense_in[1:], q_start=pre.q, config=ikc)  # type: ignore[arg-type]
+        dense_follow = interpolate_poses(ee, max_step=cfg.max_step, max_angle=cfg.max_angle)
+        dense_follow = _lift_off(dense_follow, cfg)
+        q_follow = solve_path(kin, dense_follow[1:], q_start=q_in[-1], config=ikc)  # type: ignore[arg-type]
+        T_end = dense_follow[-1]
+        dense_out = interpolate_poses(
+            np.stack([T_end, offset_along_approach(T_end, cfg.retreat_distance)]),
+            max_step=cfg.max_step,
+            max_angle=cfg.max_angle,
+        )
+        q_out = solve_path(kin, dense_out[1:], q_start=q_follow[-1], config=ikc)  # type: ignore[arg-type]
+        qs = np.vstack([pre.q, q_in, q_follow, q_out])
+        margin = float(np.min(np.minimum(qs - lo, hi - qs)))
+        return margin, (pre.q, q_in, q_follow, q_out, dense_follow)
+
     for idx, Tg0 in enumerate(grasps_T_base_ee[: cfg.max_grasps_tried]):
-        if time.perf_counter() - t0 > cfg.time_budget:
+        if time.process_time() - t0 > cfg.time_budget:
             rejections["time budget"] = rejections.get("time budget", 0) + 1
             break
         tried += 1
-        for Tg in (np.asarray(Tg0), np.asarray(Tg0) @ _rot_z_pi()):
-            try:
-                T_pre = offset_along_approach(Tg, cfg.pregrasp_distance)
-                pre = solve_ik(kin, T_pre, q_seed=q_seed, config=quick, posture=q_seed)  # type: ignore[arg-type]
-                T_obj_ee = np.linalg.inv(T_bo[0]) @ Tg
-                ee = np.einsum("tij,jk->tik", T_bo, T_obj_ee)
-                dense_in = interpolate_poses(np.stack([T_pre, Tg]), max_step=cfg.max_step, max_angle=cfg.max_angle)
-                q_in = solve_path(kin, dense_in[1:], q_start=pre.q, config=ikc)  # type: ignore[arg-type]
-                dense_follow = interpolate_poses(ee, max_step=cfg.max_step, max_angle=cfg.max_angle)
-                q_follow = solve_path(kin, dense_follow[1:], q_start=q_in[-1], config=ikc)  # type: ignore[arg-type]
-                T_end = dense_follow[-1]
-                dense_out = interpolate_poses(
-                    np.stack([T_end, offset_along_approach(T_end, cfg.retreat_distance)]),
-                    max_step=cfg.max_step,
-                    max_angle=cfg.max_angle,
-                )
-                q_out = solve_path(kin, dense_out[1:], q_start=q_follow[-1], config=ikc)  # type: ignore[arg-type]
-            except IKFailed as exc:
-                key = (
-                    "unreachable pre-grasp" if "no joint configuration" in str(exc) else "path not continuous/reachable"
-                )
-                rejections[key] = rejections.get(key, 0) + 1
+        if palm_hits is not None:
+            # the palm box is symmetric under the half turn below: one check serves both hand orientations
+            T_obj_ee0 = np.linalg.inv(T_bo[0]) @ np.asarray(Tg0)
+            ee0 = np.einsum("tij,jk->tik", T_bo, T_obj_ee0)
+            # checked every 2.5 cm / 0.1 rad: the palm samples' query radius covers the gaps in between
+            path0 = _lift_off(interpolate_poses(ee0, max_step=0.025, max_angle=0.1), cfg)
+            if palm_hits(path0):
+                rejections["palm collides along the path"] = rejections.get("palm collides along the path", 0) + 1
                 continue
-            vmax = kin.velocity_limit  # type: ignore[attr-defined]
-            amax = kin.acceleration_limit  # type: ignore[attr-defined]
-            free = time_parameterize(np.vstack([q_start, *via, pre.q]), v_max=vmax, a_max=amax, speed=cfg.free_speed)
-            inward = time_parameterize(np.vstack([pre.q, q_in]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
-            approach = _concat(free, inward)
-            follow = time_parameterize(np.vstack([q_in[-1], q_follow]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
-            retreat = time_parameterize(
-                np.vstack([q_follow[-1], q_out]), v_max=vmax, a_max=amax, speed=cfg.contact_speed
-            )
-            return MotionPlan(
-                grasp_T_base_ee=Tg,
-                grasp_width=float(grasp_widths[idx]) if grasp_widths is not None else float("nan"),
-                T_object_ee=np.linalg.inv(T_bo[0]) @ Tg,
-                ee_path=dense_follow,
-                approach=approach,
-                follow=follow,
-                retreat=retreat,
-                grasp_index=idx,
-                tried=tried,
-                rejections=rejections,
-            )
+        # the hand is symmetric under a half turn about its approach axis, and the arm has one redundant
+        # degree of freedom (the elbow's self-motion): every grasp is tried in both hand orientations and
+        # from several postures, and the variant whose whole path keeps the largest joint-limit margin wins
+        best: tuple[float, tuple[np.ndarray, ...], np.ndarray] | None = None
+        for Tg in (np.asarray(Tg0), np.asarray(Tg0) @ _rot_z_pi()):
+            for seed in seeds:
+                try:
+                    margin, parts = candidate(Tg, seed)
+                except IKFailed as exc:
+                    key = (
+                        "unreachable pre-grasp"
+                        if "no joint configuration" in str(exc)
+                        else "path not continuous/reachable"
+                    )
+                    rejections[key] = rejections.get(key, 0) + 1
+                    continue
+                if best is None or margin > best[0]:
+                    best = (margin, parts, Tg)
+                if margin >= cfg.good_margin:
+                    break  # comfortable: no need to look at the other postures of this hand orientation
+            if best is not None and best[0] >= cfg.good_margin:
+                break
+        if best is None:
+            continue
+        _, (q_pre, q_in, q_follow, q_out, dense_follow), Tg = best
+        vmax = kin.velocity_limit  # type: ignore[attr-defined]
+        amax = kin.acceleration_limit  # type: ignore[attr-defined]
+        free = time_parameterize(np.vstack([q_start, *via, q_pre]), v_max=vmax, a_max=amax, speed=cfg.free_speed)
+        inward = time_parameterize(np.vstack([q_pre, q_in]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
+        approach = _concat(free, inward)
+        follow = time_parameterize(np.vstack([q_in[-1], q_follow]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
+        retreat = time_parameterize(np.vstack([q_follow[-1], q_out]), v_max=vmax, a_max=amax, speed=cfg.contact_speed)
+        return MotionPlan(
+            grasp_T_base_ee=Tg,
+            grasp_width=float(grasp_widths[idx]) if grasp_widths is not None else float("nan"),
+            T_object_ee=np.linalg.inv(T_bo[0]) @ Tg,
+            ee_path=dense_follow,
+            approach=approach,
+            follow=follow,
+            retreat=retreat,
+            grasp_index=idx,
+            tried=tried,
+            rejections=rejections,
+            joint_margin=float(best[0]),
+        )
     reasons = ", ".join(f"{k}: {v}" for k, v in rejections.items()) or "no candidates"
     raise NoReachableGrasp(
         f"none of the {tried} best-ranked grasps (of {len(grasps_T_base_ee)}) is reachable along the whole "

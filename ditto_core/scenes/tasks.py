@@ -324,9 +324,12 @@ def _drawer_open(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
     carcass = _carcass("cabinet", hx, hy, hz, _v(cx, cy, 0.0), yaw, body_c)
     front = (0.55, 0.38, 0.25, 1.0)
     metal = (0.25, 0.25, 0.27, 1.0)
-    # drawer body frame: centre of the front panel, the panel flush with the carcass front
+    # drawer body frame: centre of the front panel, the panel flush with the carcass front and inset in
+    # its opening (inner faces at +-(hx - 2t) and [2t, 2hz - 2t] with t = 1 cm walls) with a 3 mm gap all
+    # round: a front wider than the opening would interpenetrate the carcass and jam the slide
+    gap = 0.003
     parts = (
-        _box(hx - 0.012, 0.01, hz - 0.012, (0, 0, 0), front, "wood", name="front"),
+        _box(hx - 0.02 - gap, 0.01, hz - 0.02 - gap, (0, 0, 0), front, "wood", name="front"),
         _box(0.07, 0.008, 0.008, (0, -0.04, 0), metal, "noise", name="handle"),
         _box(0.006, 0.016, 0.008, (-0.06, -0.02, 0), metal, "flat"),
         _box(0.006, 0.016, 0.008, (0.06, -0.02, 0), metal, "flat"),

@@ -29,6 +29,12 @@ class ExecConfig:
     min_finger_gap: float = 0.003  # metres per finger: a hand closed further caught nothing
     video_fps: float = 12.5
     max_tracking_error: float = 0.25  # radians: larger means the arm is blocked (collision)
+    # compliant following: while the hand holds the object, the arm's joint stiffness is this fraction of
+    # the free-motion stiffness, so where the planned path and the object's real motion differ (a drawer
+    # slide or a door hinge constrains it; the warp is never exact) the hand pushes with a bounded force
+    # (~3 kN/m at the hand instead of ~11 kN/m) that the finger friction holds, instead of tearing the
+    # hand off the handle; gravity compensation keeps the compliant arm from sagging
+    follow_stiffness: float = 0.25
 
 
 @dataclass
@@ -63,6 +69,7 @@ class _Sim:
         self.dt = float(model.opt.timestep)  # type: ignore[attr-defined]
         gain = np.array([model.actuator_gainprm[a][0] for a in self.arm_act])  # type: ignore[attr-defined]
         kv = np.array([-model.actuator_biasprm[a][2] for a in self.arm_act])  # type: ignore[attr-defined]
+        self.kp0, self.kv0 = gain, kv
         self.ff = kv / gain  # velocity feed-forward: kp (q_d + ff dq_d - q) - kv dq = PD on the error
         self.frame_cb, self.frame_dt = frame_cb, 1.0 / fps
         self.next_frame = 0.0
@@ -70,6 +77,16 @@ class _Sim:
         self.t_render = 0.0
         self.max_err = 0.0
         self.q_target = self.q()
+
+    def set_stiffness(self, scale: float) -> None:
+        """Scale the arm's position gains by ``scale`` (damping by its square root: the same damping ratio)."""
+        kp = self.kp0 * scale
+        kv = self.kv0 * np.sqrt(scale)
+        for i, a in enumerate(self.arm_act):
+            self.m.actuator_gainprm[a][0] = kp[i]  # type: ignore[attr-defined]
+            self.m.actuator_biasprm[a][1] = -kp[i]  # type: ignore[attr-defined]
+            self.m.actuator_biasprm[a][2] = -kv[i]  # type: ignore[attr-defined]
+        self.ff = kv / kp
 
     def q(self) -> np.ndarray:
         return np.array(self.d.qpos[self.arm_q])  # type: ignore[attr-defined]
@@ -208,12 +225,14 @@ def execute_plan(
     res.grasp_ok = True
     report(0.45, "follow")
     sim.max_err = 0.0
+    sim.set_stiffness(cfg.follow_stiffness)
     tracked = sim.follow(plan.follow, 0.0, stop_error=cfg.max_tracking_error)
     hit = ", ".join(_robot_contacts(model, data))
     held = _hand_touches(model, data, object_bodies)
     follow_err = sim.max_err
     report(0.8, "release")
     sim.hold(cfg.open_time, FINGER_OPEN)
+    sim.set_stiffness(1.0)
     report(0.85, "retreat")
     if tracked:
         sim.follow(plan.retreat, FINGER_OPEN)

@@ -38,7 +38,14 @@ from ditto_core.documents import (
     as_nested,
 )
 from ditto_core.errors import DittoError, NoReachableGrasp, SegmentationFailed
-from ditto_core.robot.grasp import FreeSpace, Grasp, GraspConfig, rank_grasps, sample_antipodal_grasps
+from ditto_core.robot.grasp import (
+    FreeSpace,
+    Grasp,
+    GraspConfig,
+    rank_grasps,
+    sample_antipodal_grasps,
+    voxel_downsample,
+)
 from ditto_core.robot.panda import ARM_JOINTS, FINGER_JOINTS, Q_HOME, PandaKinematics
 from ditto_core.robot.plan import MotionPlan, PlanConfig, plan_motion
 from ditto_core.sim.execute import ExecConfig, execute_plan
@@ -73,8 +80,49 @@ def kinematics() -> PandaKinematics:
     return PandaKinematics()
 
 
-def live_object_mask(depth: np.ndarray, K: object, warped: WarpedDocument, *, radius: float = 0.15) -> np.ndarray:
+def _grow_3d(
+    depth: np.ndarray, K: object, seed: np.ndarray, above: np.ndarray, centre: np.ndarray, *, radius: float, link: float
+) -> np.ndarray:
+    """``seed`` (H, W) grown over the ``above``-table pixels whose 3D points lie within ``link`` metres of it
+    (and within ``radius`` of ``centre``).
+
+    The image-space components of the tabletop segmentation split a part that stands off its body at a
+    depth edge (a drawer's bar handle in front of the panel, held by two thin standoffs): in 3D the
+    parts touch, so they are one rigid object and belong to the grasp's object cloud.
+    """
+    from scipy.spatial import cKDTree
+
+    cand = above & ~seed
+    pc, pixc = lift_depth(depth, K, cand)  # type: ignore[arg-type]
+    ps, _ = lift_depth(depth, K, seed)  # type: ignore[arg-type]
+    near = np.linalg.norm(pc - centre, axis=1) < radius
+    pc, pixc = pc[near], pixc[near]
+    if len(pc) == 0 or len(ps) == 0:
+        return seed
+    out = seed.copy()
+    added = np.zeros(len(pc), dtype=bool)
+    tree_c = cKDTree(pc)
+    front = ps[np.linalg.norm(ps - centre, axis=1) < radius + link]
+    for _ in range(50):  # breadth-first over link-sized shells
+        if len(front) == 0:
+            break
+        hits = {j for lst in tree_c.query_ball_point(front, link) for j in lst}
+        new = np.array(sorted(j for j in hits if not added[j]), dtype=np.int64)
+        if len(new) == 0:
+            break
+        added[new] = True
+        front = pc[new]
+    out[pixc[added, 1], pixc[added, 0]] = True
+    return out
+
+
+def live_object_mask(
+    depth: np.ndarray, K: object, warped: WarpedDocument, *, radius: float = 0.15, link: float = 0.01
+) -> np.ndarray:
     """(H, W) bool mask of the manipulated object in the live frame, from the warp and the live depth only.
+
+    The tabletop segment under the warped object centre, grown in 3D over points above the table that
+    touch it (``link`` metres) within ``radius`` of the centre.
 
     Raises :class:`SegmentationFailed` when nothing stands on the table near the warped object centre.
     """
@@ -85,6 +133,8 @@ def live_object_mask(depth: np.ndarray, K: object, warped: WarpedDocument, *, ra
     tab = segment_tabletop(depth, K, TabletopConfig(min_area=1e-4))  # type: ignore[arg-type]
     seg = tab.segment_at(float(uv[0]), float(uv[1]), radius=25) if np.all(np.isfinite(uv)) else None
     base = seg.mask if seg is not None else tab.above
+    if seg is not None:
+        base = _grow_3d(depth, K, base, tab.above, c, radius=radius, link=link)
     pts, pix = lift_depth(depth, K, base)  # type: ignore[arg-type]
     keep = np.linalg.norm(pts - c, axis=1) < radius
     if warped.object_box_live is not None:
@@ -215,6 +265,8 @@ def run_on_robot(
         scene_cam, _ = lift_depth(depth, K, np.isfinite(depth) & (depth < cfg.scene_max_depth))
         obj_b = _transform(T_bc, obj_cam)
         scene_b = _transform(T_bc, scene_cam)
+        static_cam, _ = lift_depth(depth, K, np.isfinite(depth) & (depth < cfg.scene_max_depth) & ~mask)
+        obstacles_b = voxel_downsample(_transform(T_bc, static_cam), 0.005)
         report(0.06, "grasp candidates")
         free = FreeSpace(depth, K, T_bc)
         grasps = sample_antipodal_grasps(obj_b, scene_b, viewpoint=T_bc[:3, 3], config=cfg.grasp, free_space=free)
@@ -241,6 +293,7 @@ def run_on_robot(
             q_start=scene.sim.q_start,
             q_via=np.stack([Q_UNFOLD, Q_HOME]),
             config=cfg.plan,
+            obstacles=obstacles_b,
         )
     except NoReachableGrasp as exc:
         timings["plan"] = time.perf_counter() - t0
@@ -252,6 +305,7 @@ def run_on_robot(
     if hand_b is not None:
         metrics["grasp_hand_distance_m"] = float(np.linalg.norm(plan.grasp_T_base_ee[:3, 3] - hand_b))
     metrics["trajectory_waypoints"] = float(len(plan.ee_path))
+    metrics["joint_limit_margin_rad"] = plan.joint_margin
 
     # 4. execution
     report(0.2, "simulating")
