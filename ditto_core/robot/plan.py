@@ -146,7 +146,7 @@ class PlanConfig:
     posture_seeds: int = 4  # pre-grasp IK seeds per hand orientation (redundant elbow / wrist postures)
     good_margin: float = 0.15  # radians of joint-limit margin along the whole path that ends the search
     lift_height: float = 0.03  # metres: a pick-up rises straight this high before the path moves sideways
-    palm_clearance: float = 0.005  # metres: obstacle points this close to the palm along the path reject it
+    palm_clearance: float = 0.003  # metres: obstacle points this close to the palm along the path reject it
 
 
 @dataclass(frozen=True)
@@ -213,35 +213,43 @@ def _lift_off(dense: np.ndarray, cfg: PlanConfig) -> np.ndarray:
 
 
 class _PalmCheck:
-    """Does the Panda palm (box behind the finger bases, tcp frame: |x| <= 3.5 cm, |y| <= 10.5 cm,
-    z in [-15.5, -4.5] cm) come within ``clearance`` of an obstacle point at any of the poses?"""
+    """Does the Panda palm (the box behind the finger bases, tool frame: |x| <= 3.5 cm, |y| <= 10.5 cm,
+    z in [-15.5, -4.5] cm, as the grasp sampler's) come within ``clearance`` of an obstacle point at any
+    of the poses? Exact box test on the obstacle points near each pose (no sampling of the palm)."""
+
+    HALF = np.array([0.035, 0.105])
+    Z = (-0.155, -0.045)
 
     def __init__(self, obstacles: np.ndarray, clearance: float) -> None:
         from scipy.spatial import cKDTree
 
-        self.tree = cKDTree(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+        self.points = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
+        self.tree = cKDTree(self.points)
         self.clearance = float(clearance)
-        step = 0.012
-        xs = np.linspace(-0.035, 0.035, int(np.ceil(0.07 / step)) + 1)
-        ys = np.linspace(-0.105, 0.105, int(np.ceil(0.21 / step)) + 1)
-        zs = np.linspace(-0.155, -0.045, int(np.ceil(0.11 / step)) + 1)
-        X, Y, Z = np.meshgrid(xs, ys, zs, indexing="ij")
-        P = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
-        on = (np.abs(P[:, 0]) > 0.0349) | (np.abs(P[:, 1]) > 0.1049) | (P[:, 2] < -0.1549) | (P[:, 2] > -0.0451)
-        self.local = P[on]  # the box's surface, samples at most ``step`` apart
-        # a sample stands for the surface patch around it (half-diagonal < step / sqrt(2))
-        self.radius = self.clearance + step / np.sqrt(2)
+        c = self.clearance
+        self.reach = float(np.linalg.norm([self.HALF[0] + c, self.HALF[1] + c, (self.Z[1] - self.Z[0]) / 2 + c]))
 
     def __call__(self, poses: np.ndarray) -> bool:
         """True when an obstacle is near the palm at a pose more than 2 cm from the first (the grasp
         pose and its straight approach are checked by the grasp sampler with its own margin)."""
         far = np.linalg.norm(poses[:, :3, 3] - poses[0, :3, 3], axis=1) > 0.02
-        poses = poses[far]
-        if len(poses) == 0:
-            return False
-        pts = np.einsum("tij,nj->tni", poses[:, :3, :3], self.local) + poses[:, None, :3, 3]
-        d, _ = self.tree.query(pts.reshape(-1, 3), k=1, distance_upper_bound=self.radius)
-        return bool(np.any(d < self.radius))
+        c = self.clearance
+        zc = 0.5 * (self.Z[0] + self.Z[1])
+        for T in poses[far]:
+            centre = T[:3, 3] + zc * T[:3, 2]
+            idx = self.tree.query_ball_point(centre, self.reach)
+            if not idx:
+                continue
+            local = (self.points[idx] - T[:3, 3]) @ T[:3, :3]
+            inside = (
+                (np.abs(local[:, 0]) < self.HALF[0] + c)
+                & (np.abs(local[:, 1]) < self.HALF[1] + c)
+                & (local[:, 2] > self.Z[0] - c)
+                & (local[:, 2] < self.Z[1] + c)
+            )
+            if inside.any():
+                return True
+        return False
 
 
 def _rot_z_pi() -> np.ndarray:
