@@ -209,7 +209,11 @@ def refine_poses(obj: Track, recording: Recording, cfg: PartConfig, rng: np.rand
     new = list(obj.poses)
     count = 0
     for t in range(1, len(obj.poses)):
-        init = obj.poses[t] @ np.linalg.inv(obj.poses[t - 1]) @ new[t - 1]
+        step = obj.poses[t] @ np.linalg.inv(obj.poses[t - 1])
+        init = step @ new[t - 1]
+        if t > 1 and np.allclose(step, np.eye(4), atol=1e-4):  # at rest: the re-fitted pose stays
+            new[t] = init
+            continue
         moved = float(np.max(np.linalg.norm(obj.sample @ init[:3, :3].T + init[:3, 3] - obj.sample, axis=1)))
         if moved < 2 * cfg.depth_tolerance:
             new[t] = init

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels
-from ditto_core.segment.articulated import part_votes
+from ditto_core.segment.articulated import part_votes, refine_motion
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.propagate import PropagateConfig, render_points, split_static
 from ditto_core.segment.timing import estimate_time_steps
@@ -74,6 +74,31 @@ def test_part_votes_separate_carcass_and_drawer() -> None:
     # the carcass votes static (except where the pulled drawer hides it), the drawer votes moving
     assert moving[is_drawer].mean() > 0.85 and not moving[~is_drawer].any()
     assert static[~is_drawer].mean() > 0.6 and not static[is_drawer].any()
+
+
+def test_refine_motion_removes_the_tracking_lag() -> None:
+    # a wall at 1 m with a box-shaped drawer (front + handle ridge) that is pulled 8 cm towards the
+    # camera and 2 cm sideways; the tracked motion lags (3 cm short). ICP against the changed depth fixes it.
+    rng = np.random.default_rng(3)
+    h, w = K.height, K.width
+    us, vs = np.meshgrid(np.arange(w), np.arange(h))
+    uv = np.stack([us.ravel(), vs.ravel()], axis=1).astype(np.float64)
+    drawer = ((us > 40) & (us < 120) & (vs > 30) & (vs < 90)).ravel()
+    handle = ((us > 70) & (us < 90) & (vs > 55) & (vs < 62)).ravel()
+    z0 = np.where(handle, 0.97, 1.0)
+    P = lift_pixels(uv, z0, K)
+    M = _translation([0.02, 0.0, -0.08])
+    Q = P.copy()
+    Q[drawer] = P[drawer] @ M[:3, :3].T + M[:3, 3]
+    _, z_t = render_points(Q, K, close=3)
+    _, z_0 = render_points(P, K, close=3)
+    lagged = _translation([0.005, 0.0, -0.05])
+    T, frac = refine_motion(P[drawer], lagged, z_0, z_t, K, 0.01, rng)
+    err = np.abs(P[drawer] @ T[:3, :3].T + T[:3, 3] - (P[drawer] @ M[:3, :3].T + M[:3, 3])).max(axis=0)
+    assert frac > 0.8 and err[2] < 0.004, (frac, err)
+    # nothing changed near the part (it did not move): the initial motion comes back
+    T0, f0 = refine_motion(P[drawer], lagged, z_0, z_0, K, 0.01, rng)
+    assert f0 == 0.0 and np.allclose(T0, lagged)
 
 
 def test_release_of_a_dropped_object_and_of_one_hidden_in_the_hand() -> None:
