@@ -533,8 +533,11 @@ def register_on_table(
     centres = _candidates(model, live, cfg)
     seed_hyp = [_yaw_shift(demo, live, np.asarray(S, dtype=np.float64)) for S in seeds]
     src_c = np.median(model.plane[:, :2], axis=0)
-    for yaw, shift in seed_hyp:
-        c = _rz(np.asarray(yaw))[:2, :2] @ src_c + shift
+    extra = [_rz(np.asarray(yaw))[:2, :2] @ src_c + shift for yaw, shift in seed_hyp]
+    if pairs is not None and pairs[1].shape[0] >= 3:
+        # where the matches land in the live image, even when too few for a RANSAC fit (re-detection's box)
+        extra.append(np.median(_to_plane(live, pairs[1])[:, :2], axis=0))
+    for c in extra:
         if all(np.linalg.norm(c - x) > 0.02 for x in centres):
             centres.append(c)
     if not centres or ql.shape[0] < 10:
