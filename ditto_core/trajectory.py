@@ -19,11 +19,14 @@ from typing import Any, Literal
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_depth, lift_pixels
-from ditto_core.correspondence.base import CorrespondenceMethod, Correspondences
+from ditto_core.correspondence.base import CorrespondenceMethod
+from ditto_core.direct_alignment import motion_change, refine_motion_direct
 from ditto_core.documents import IntrinsicsDoc, StepMetrics, TrajDocument, as_nested
 from ditto_core.errors import InvalidConfig, InvalidRecording, TrackingFailed
-from ditto_core.recording import MaskKind, Recording, TimeSteps
-from ditto_core.rigid import RigidFit, fit_rigid_ransac, refine_icp
+from ditto_core.recording import MaskKind, Recording
+from ditto_core.rigid import refine_icp
+from ditto_core.sampling import sample_frames, sample_frames_with_masks, tracking_mask
+from ditto_core.tracking import depth_at, estimate_motion, fill_outside, lift_correspondences
 
 __all__ = [
     "ExtractConfig",
@@ -83,6 +86,20 @@ class ExtractConfig:
     # correspondences. Dense flow then follows the (small) object instead of the static background: on the
     # synthetic test sequence DIS's median error for 24 px object motion drops from ~25 px to 0.15 px.
     mask_images: bool = True
+    # Direct refinement of every step (ditto_core.direct_alignment): photometric + point-to-plane Gauss-Newton
+    # of the flow + RANSAC motion on the object pixels themselves. DIS lags fast motions and follows shading
+    # under positional lights; on the rendered benchmark (640x480) this takes the worst step's rotation error
+    # from 0.02-0.10 rad to 0.0004-0.015 rad (docs/core.md). Run on the tracked region (the object, or the
+    # object and the hand holding it) when it shows at least refine_min_pixels pixels after a 2 px erosion
+    # (the sponge's thin slivers between the fingers have a wrong photometric optimum), and dropped when it
+    # moves the flow estimate by more than refine_max_rotation rad or refine_max_translation m at the object
+    # (a divergence; the flow estimate is kept).
+    refine: bool = True
+    refine_min_pixels: int = 550
+    refine_max_rotation: float = 0.1
+    refine_max_translation: float = 0.01
+    # Extra keyword options of refine_motion_direct (sigmas, iterations, erode, geometric_weight, max_pixels).
+    refine_options: Mapping[str, Any] = field(default_factory=dict)
     # Optional point-to-point ICP (open3d) on the masked object clouds after RANSAC.
     icp_refine: bool = False
     icp_max_distance: float = 0.01
@@ -104,100 +121,16 @@ class ExtractConfig:
             raise InvalidConfig(f"crop_margin must be None or >= 0 pixels, got {self.crop_margin!r}")
         if self.crop_margin_tight < 0 or self.crop_target < 0:
             raise InvalidConfig("crop_margin_tight and crop_target must be >= 0 pixels")
+        if self.refine_min_pixels < 0 or not (self.refine_max_rotation > 0 and self.refine_max_translation > 0):
+            raise InvalidConfig("refine_min_pixels must be >= 0 and refine_max_rotation/translation > 0")
         if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
             raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
 
     def to_dict(self) -> dict[str, object]:
         d = dataclasses.asdict(self)
         d["method_options"] = dict(self.method_options)
+        d["refine_options"] = dict(self.refine_options)
         return d
-
-
-def sample_frames(
-    num_frames: int, time_steps: TimeSteps, count: int, bad_frames: Sequence[int] = ()
-) -> tuple[list[int], list[str]]:
-    """The T sampled frame indices and warnings.
-
-    ``count`` frames evenly spaced (rounded) between ``t_start`` (default 0) and ``t_stop`` (default the last
-    frame); then the dataset's ``redirect_to_other_step``; then each bad frame is replaced by the next good,
-    unused frame after it (or, at the end, the previous one). Frames are strictly increasing.
-
-    Raises:
-        InvalidRecording: the time steps are out of range or fewer than 2 good frames remain.
-    """
-    t0 = 0 if time_steps.t_start is None else int(time_steps.t_start)
-    t1 = num_frames - 1 if time_steps.t_stop is None else int(time_steps.t_stop)
-    if not 0 <= t0 <= t1 < num_frames:
-        raise InvalidRecording(f"t_start={t0}, t_stop={t1} are not a valid range for {num_frames} frames")
-    bad = {int(b) for b in bad_frames}
-    warns: list[str] = []
-    base = [int(round(x)) for x in np.linspace(t0, t1, count)]
-    redirected = [int(time_steps.redirect.get(f, f)) for f in base]
-    out: list[int] = []
-    for f in redirected:
-        g = f
-        while g <= t1 and (g in bad or (out and g <= out[-1])):
-            g += 1
-        if g > t1:
-            g = f
-            while g >= t0 and (g in bad or (out and g <= out[-1])):
-                g -= 1
-            if g < t0 or (out and g <= out[-1]):
-                warns.append(f"sampled frame {f} dropped: no good frame left between t_start={t0} and t_stop={t1}")
-                continue
-        if g != f:
-            reason = "bad" if f in bad else "already used"
-            warns.append(f"sampled frame {f} is {reason}; using frame {g} instead")
-        out.append(g)
-    if len(out) < 2:
-        raise InvalidRecording(
-            f"fewer than 2 good frames between t_start={t0} and t_stop={t1} (bad frames: {sorted(bad)})"
-        )
-    if len(out) < count:
-        warns.append(f"only {len(out)} of {count} frames could be sampled")
-    return out, warns
-
-
-def depth_at(depth: np.ndarray, uv: np.ndarray, *, max_step: float = 0.01) -> np.ndarray:
-    """Depth (N,) at sub-pixel positions (u, v): bilinear between the 4 neighbouring pixels when all are valid
-    and within ``max_step`` metres of each other (one surface), else the nearest pixel's; NaN outside.
-
-    Bilinear matters on slanted surfaces, where the nearest pixel's depth is off by up to half a pixel's slope.
-    """
-    h, w = depth.shape
-    u = np.asarray(uv[:, 0], dtype=np.float64)
-    v = np.asarray(uv[:, 1], dtype=np.float64)
-    z = np.full(u.shape[0], np.nan)
-    ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
-    near = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-    z[near] = depth[vi[near], ui[near]]
-    u0, v0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-    inside = (u0 >= 0) & (u0 < w - 1) & (v0 >= 0) & (v0 < h - 1)
-    idx = np.flatnonzero(inside)
-    if idx.size:
-        a0, b0 = u0[idx], v0[idx]
-        z00, z10 = depth[b0, a0], depth[b0, a0 + 1]
-        z01, z11 = depth[b0 + 1, a0], depth[b0 + 1, a0 + 1]
-        q = np.stack([z00, z10, z01, z11], axis=1).astype(np.float64)
-        with np.errstate(invalid="ignore"):
-            ok = np.all(np.isfinite(q), axis=1) & (q.max(axis=1) - q.min(axis=1) < max_step)
-        fu, fv = (u - u0)[idx], (v - v0)[idx]
-        bil = (z00 * (1 - fu) + z10 * fu) * (1 - fv) + (z01 * (1 - fu) + z11 * fu) * fv
-        z[idx[ok]] = bil[ok]
-    return z
-
-
-def lift_correspondences(
-    corr: Correspondences, depth_a: np.ndarray, depth_b: np.ndarray, K_a: Intrinsics, K_b: Intrinsics
-) -> tuple[np.ndarray, np.ndarray]:
-    """Lift matched pixels with their images' depth (nearest pixel) to two (N, 3) camera-frame point sets
-    (metres); pairs with invalid depth on either side are NaN rows."""
-    pa = lift_pixels(corr.points_a, depth_at(depth_a, corr.points_a), K_a)
-    pb = lift_pixels(corr.points_b, depth_at(depth_b, corr.points_b), K_b)
-    bad = ~(np.all(np.isfinite(pa), axis=1) & np.all(np.isfinite(pb), axis=1))
-    pa[bad] = np.nan
-    pb[bad] = np.nan
-    return pa, pb
 
 
 def hand_position(
@@ -226,203 +159,17 @@ def hand_position(
     return None, -1
 
 
-def _crop_box(mask: np.ndarray, margin: int | None) -> tuple[int, int, int, int]:
-    h, w = mask.shape
-    if margin is None:
-        return 0, 0, w, h
-    vs, us = np.nonzero(mask)
-    bw, bh = int(us.max() - us.min() + 1), int(vs.max() - vs.min() + 1)
-    m = max(int(margin), bw // 2, bh // 2)
-    return (
-        max(0, int(us.min()) - m),
-        max(0, int(vs.min()) - m),
-        min(w, int(us.max()) + m + 1),
-        min(h, int(vs.max()) + m + 1),
-    )
-
-
-def fill_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Copy of (H, W, 3) ``image`` with the pixels outside ``mask`` set to the mean colour inside it."""
-    out = image.copy()
-    if mask.any():
-        out[~mask] = image[mask].mean(axis=0).astype(image.dtype)
-    return out
-
-
-def _tight_crops(
-    mask_a: np.ndarray, mask_b: np.ndarray, margin: int, target: int, max_upscale: int
-) -> tuple[tuple[int, int, int, int], tuple[int, int], int]:
-    """a's crop box (x0, y0, x1, y1) around its mask, b's crop origin (same size, centred on b's mask by the
-    mask-centroid shift) and the integer upscaling factor."""
-    h, w = mask_a.shape
-    va, ua = np.nonzero(mask_a)
-    vb, ub = np.nonzero(mask_b)
-    bw, bh = int(ua.max() - ua.min() + 1), int(va.max() - va.min() + 1)
-    m = max(int(margin), max(bw, bh) // 2)
-    x0, y0 = max(0, int(ua.min()) - m), max(0, int(va.min()) - m)
-    x1, y1 = min(w, int(ua.max()) + m + 1), min(h, int(va.max()) + m + 1)
-    bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
-    by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
-    scale = int(np.clip(np.ceil(target / max(bw, bh)), 1, max(1, max_upscale))) if target > 0 else 1
-    return (x0, y0, x1, y1), (bx, by), scale
-
-
-def _correspond_tight(
-    method: CorrespondenceMethod,
-    rgb_a: np.ndarray,
-    mask_a: np.ndarray,
-    rgb_b: np.ndarray,
-    mask_b: np.ndarray,
-    margin: int,
-    target: int,
-    max_upscale: int,
-) -> Correspondences:
-    """Correspondences on tight, re-centred, upscaled crops of the mask-filled images (full-image pixels).
-
-    With an upscaling factor s only the correspondences of crop pixels on every s-th row and column are kept
-    (one per original pixel, so inlier counts stay comparable); their positions are mapped back exactly."""
-    import cv2
-
-    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale)
-    cw, ch = x1 - x0, y1 - y0
-    A = rgb_a[y0:y1, x0:x1]
-    B = rgb_b[by : by + ch, bx : bx + cw]
-    M = mask_a[y0:y1, x0:x1]
-    if s > 1:
-        size = (cw * s, ch * s)
-        A = cv2.resize(A, size, interpolation=cv2.INTER_CUBIC)
-        B = cv2.resize(B, size, interpolation=cv2.INTER_CUBIC)
-        # source pixels at the centres of the original pixels only: crop pixel s*i + (s-1)/2 -> original i
-        grid = np.zeros((ch * s, cw * s), dtype=bool)
-        grid[s // 2 :: s, s // 2 :: s] = True
-        M = np.repeat(np.repeat(M, s, axis=0), s, axis=1) & grid
-    c = method(np.ascontiguousarray(A), np.ascontiguousarray(B), M)
-    scale = float(s)
-    return Correspondences(
-        (c.points_a + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64),
-        (c.points_b + 0.5) / scale - 0.5 + np.array([bx, by], dtype=np.float64),
-        c.confidence,
-    )
-
-
-def estimate_motion(
-    method: CorrespondenceMethod,
-    rgb_a: np.ndarray,
-    depth_a: np.ndarray,
-    mask_a: np.ndarray,
-    rgb_b: np.ndarray,
-    depth_b: np.ndarray,
-    K_a: Intrinsics,
-    K_b: Intrinsics,
-    *,
-    mask_b: np.ndarray | None = None,
-    threshold: float = 0.005,
-    iterations: int = 1000,
-    max_correspondences: int | None = 20000,
-    crop_margin: int | None = None,
-    tight_margin: int | None = None,
-    crop_target: int = 0,
-    max_upscale: int = 1,
-    seed: int = 0,
-) -> tuple[RigidFit, int, dict[str, float], np.ndarray]:
-    """The rigid motion of the masked object from image a to image b (both camera frames).
-
-    ``mask_b`` (optional, the object mask in image b): when given, both images are filled outside their masks
-    (:func:`fill_outside`) before the correspondences are computed, and with ``crop_margin`` b's crop is
-    centred on b's mask (same size as a's crop around a's mask). With ``mask_b`` and ``tight_margin`` the
-    crops are tight instead (box + max(tight_margin, half the box)) and upscaled by an integer factor until the
-    object's box side reaches ``crop_target`` pixels (at most ``max_upscale``).
-
-    Returns:
-        (fit, number of lifted pairs, timings {"correspondences", "fit"} in seconds, (N, 2) inlier pixels in b).
-        ``fit.T_b_a`` maps camera-a points of the object to camera b.
-
-    Raises:
-        TrackingFailed: fewer than 3 lifted pairs or no rigid motion with 3 inliers.
-    """
-    t0 = time.perf_counter()
-    use_b = mask_b is not None and mask_b.shape == rgb_b.shape[:2] and bool(mask_b.any())
-    if use_b:
-        assert mask_b is not None
-        rgb_a = fill_outside(rgb_a, mask_a)
-        rgb_b = fill_outside(rgb_b, mask_b)
-    if use_b and tight_margin is not None and rgb_a.shape == rgb_b.shape:
-        assert mask_b is not None
-        corr = _correspond_tight(method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale)
-    elif crop_margin is not None and rgb_a.shape == rgb_b.shape:
-        x0, y0, x1, y1 = _crop_box(mask_a, crop_margin)
-        bx, by = x0, y0
-        if use_b:
-            # Centre b's window on b's mask so that large motions between sampled frames (100+ px on the
-            # benchmark) become small residual flow: a re-detection crop, as the paper does with CNOS.
-            assert mask_b is not None
-            va, ua = np.nonzero(mask_a)
-            vb, ub = np.nonzero(mask_b)
-            h, w = mask_b.shape
-            bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
-            by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
-        corr = method(rgb_a[y0:y1, x0:x1], rgb_b[by : by + (y1 - y0), bx : bx + (x1 - x0)], mask_a[y0:y1, x0:x1])
-        corr = Correspondences(
-            corr.points_a + np.array([x0, y0], dtype=np.float64),
-            corr.points_b + np.array([bx, by], dtype=np.float64),
-            corr.confidence,
-        )
-    else:
-        corr = method(rgb_a, rgb_b, mask_a)
-    t1 = time.perf_counter()
-    if max_correspondences is not None and len(corr) > max_correspondences:
-        keep = np.random.default_rng(seed).choice(len(corr), size=max_correspondences, replace=False)
-        corr = corr.subset(np.sort(keep))
-    pa, pb = lift_correspondences(corr, depth_a, depth_b, K_a, K_b)
-    n_valid = int(np.count_nonzero(np.isfinite(pa[:, 0])))
-    if n_valid < 3:
-        raise TrackingFailed(f"only {n_valid} correspondences with valid depth on both sides ({len(corr)} matched)")
-    fit = fit_rigid_ransac(pa, pb, threshold=threshold, max_iterations=iterations, seed=seed)
-    t2 = time.perf_counter()
-    return fit, n_valid, {"correspondences": t1 - t0, "fit": t2 - t1}, corr.points_b[fit.inliers]
-
-
-def _tracking_mask(recording: Recording, i: int, min_pixels: int) -> tuple[np.ndarray | None, bool]:
-    """The mask to track at frame i and whether it includes the hand: the object mask, or, when the object
-    shows fewer than ``min_pixels`` pixels and a hand mask exists, the object and the hand holding it."""
-    m = recording.mask(MaskKind.OBJECT, i)
-    n = 0 if m is None else int(m.sum())
-    if min_pixels > 0 and n < min_pixels:
-        h = recording.mask(MaskKind.HAND, i)
-        if h is not None and h.any():
-            return (h if m is None else (m | h)), True
-    return (m if n > 0 else None), False
-
-
-def _has_object(recording: Recording, i: int, min_pixels: int = 0) -> bool:
-    return _tracking_mask(recording, i, min_pixels)[0] is not None
-
-
-def _sample_with_masks(
-    recording: Recording, count: int, bad_frames: Sequence[int], min_pixels: int = 0
-) -> tuple[list[int], list[str]]:
-    """:func:`sample_frames`, with frames whose object mask is missing or empty (the object hidden, e.g. by the
-    hand) skipped like bad frames, each with a warning. When no sampled frame has a mask at all, the frames are
-    returned as they are (the missing mask is then reported by name)."""
-    bad = {int(b) for b in bad_frames}
-    frames, warns = sample_frames(recording.num_frames, recording.time_steps, count, sorted(bad))
-    if not any(_has_object(recording, f, min_pixels) for f in frames):
-        return frames, warns
-    hidden: set[int] = set()
-    for _ in range(recording.num_frames):
-        empty = [f for f in frames if not _has_object(recording, f, min_pixels)]
-        if not empty:
-            break
-        hidden.update(empty)
-        frames, warns = sample_frames(recording.num_frames, recording.time_steps, count, sorted(bad | hidden))
-    notes = [f"frame {f} has no object mask (is the object hidden?); skipped like a bad frame" for f in sorted(hidden)]
-    return frames, notes + warns
-
-
 def _resolve_method(spec: str, options: Mapping[str, Any]) -> CorrespondenceMethod:
     from ditto_core.correspondence import get_method
 
     return get_method(spec, **dict(options))
+
+
+def _gray(rgb: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 grey of an (H, W, 3) RGB image."""
+    import cv2
+
+    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
 def extract_trajectory(
@@ -454,11 +201,11 @@ def extract_trajectory(
     t_begin = time.perf_counter()
     report = progress or (lambda f, s: None)
     report(0.0, "sampling frames")
-    frames, warns = _sample_with_masks(recording, cfg.frames, bad_frames, cfg.min_object_pixels)
+    frames, warns = sample_frames_with_masks(recording, cfg.frames, bad_frames, cfg.min_object_pixels)
     method = matcher if matcher is not None else _resolve_method(cfg.method, cfg.method_options)
     method_name = getattr(method, "name", cfg.method) if matcher is not None else cfg.method
     K = recording.intrinsics
-    timings = {"load": 0.0, "correspondences": 0.0, "fit": 0.0}
+    timings = {"load": 0.0, "correspondences": 0.0, "fit": 0.0, "refine": 0.0}
 
     def load(i: int) -> tuple[np.ndarray, np.ndarray]:
         t = time.perf_counter()
@@ -469,11 +216,11 @@ def extract_trajectory(
     # Object frame: origin at the object's point centroid at frames[0], camera orientation.
     rgb_a, depth_a = load(frames[0])
     mask0 = recording.mask(MaskKind.OBJECT, frames[0])
-    if (mask0 is None or not mask0.any()) and _tracking_mask(recording, frames[0], cfg.min_object_pixels)[0] is None:
+    if (mask0 is None or not mask0.any()) and tracking_mask(recording, frames[0], cfg.min_object_pixels)[0] is None:
         mask0 = recording.require_mask(MaskKind.OBJECT, frames[0])  # raises, naming the missing mask
     pts0, _ = lift_depth(depth_a, K, mask0) if mask0 is not None else (np.zeros((0, 3)), None)
     if pts0.shape[0] < max(1, cfg.min_object_pixels):
-        m_track, _ = _tracking_mask(recording, frames[0], cfg.min_object_pixels)
+        m_track, _ = tracking_mask(recording, frames[0], cfg.min_object_pixels)
         if m_track is not None:
             pts_t, _ = lift_depth(depth_a, K, m_track)
             if pts_t.shape[0] > pts0.shape[0]:
@@ -503,7 +250,7 @@ def extract_trajectory(
     proxied: set[int] = set()
 
     def object_mask(i: int, with_hand: bool = False) -> np.ndarray | None:
-        m, hand = _tracking_mask(recording, i, cfg.min_object_pixels)
+        m, hand = tracking_mask(recording, i, cfg.min_object_pixels)
         if with_hand and not hand:
             h = recording.mask(MaskKind.HAND, i)
             if h is not None and h.any():
@@ -514,8 +261,8 @@ def extract_trajectory(
 
     def pair_masks(fa: int, fb: int, with_hand: bool = False) -> tuple[np.ndarray | None, np.ndarray | None]:
         # both frames tracked the same way: the object alone, or the object with the hand holding it
-        ha = _tracking_mask(recording, fa, cfg.min_object_pixels)[1]
-        hb = _tracking_mask(recording, fb, cfg.min_object_pixels)[1]
+        ha = tracking_mask(recording, fa, cfg.min_object_pixels)[1]
+        hb = tracking_mask(recording, fb, cfg.min_object_pixels)[1]
         use = with_hand or ha or hb
         return object_mask(fa, use), object_mask(fb, use)
 
@@ -550,6 +297,8 @@ def extract_trajectory(
         timings["correspondences"] += tt["correspondences"]
         timings["fit"] += tt["fit"]
         M = fit.T_b_a
+        if cfg.refine and mask_b is not None:
+            M = refined(M, ra, da, mask_a, rb, db, mask_b, seed)
         if cfg.icp_refine:
             mb = pair_masks(fa, fb)[1]
             if mb is not None:
@@ -561,6 +310,24 @@ def extract_trajectory(
         return M, StepMetrics(
             correspondences=n_corr, inliers=fit.num_inliers, inlier_ratio=ratio, rmse=fit.rmse, weak=weak
         )
+
+    def refined(
+        M: np.ndarray, ra: np.ndarray, da: np.ndarray, ma: np.ndarray, rb: np.ndarray, db: np.ndarray,
+        mb: np.ndarray, seed: int,
+    ) -> np.ndarray:  # fmt: skip
+        """The direct refinement of one step's motion, or M itself when the object is too small or it diverges."""
+        if int(ma.sum()) < cfg.refine_min_pixels:
+            return M
+        t = time.perf_counter()
+        ref = refine_motion_direct(_gray(ra), da, ma, _gray(rb), db, mb, K, M, seed=seed, **dict(cfg.refine_options))
+        timings["refine"] += time.perf_counter() - t
+        if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
+            return M
+        pts, _ = lift_depth(da, K, ma)
+        dr, dt = motion_change(ref.T_b_a, M, pts.mean(axis=0))
+        if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
+            return M
+        return ref.T_b_a
 
     def middle(fa: int, fb: int) -> int | None:
         """An intermediate frame with an object mask, as close to the middle as possible."""

@@ -21,13 +21,13 @@ from ditto_core.trajectory import ExtractConfig, extract_trajectory
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def _errors(episode: Path) -> tuple[object, np.ndarray, np.ndarray]:
+def _errors(episode: Path, config: ExtractConfig | None = None) -> tuple[object, np.ndarray, np.ndarray]:
     """TRAJ and per-step (rot rad, trans m at the object) errors: step and chained, vs the episode's gt/."""
     from ditto_core.bench.gt import load_ground_truth
     from ditto_core.io import load_recording
 
     gt = load_ground_truth(episode)
-    traj = extract_trajectory(load_recording(episode), ExtractConfig())
+    traj = extract_trajectory(load_recording(episode), config or ExtractConfig())
     P, fr = traj.poses(), traj.frames
     step, chain = [], []
     for k in range(len(fr) - 1):
@@ -66,7 +66,21 @@ def test_default_extraction_succeeds_on_the_sample_demo(episodes: dict[str, Path
     traj, step, chain = _errors(episodes["coke_tray"])
     assert len(traj.frames) == 11  # type: ignore[attr-defined]
     assert step[:, 1].max() < 0.002 and chain[:, 1].max() < 0.005
-    assert np.median(step[:, 0]) < 0.01 and chain[:, 0].max() < 0.2
+    assert np.median(step[:, 0]) < 0.01 and chain[:, 0].max() < 0.15
+
+
+@pytest.mark.slow
+def test_direct_refinement_meets_the_targets_on_the_can_at_640(tmp_path: Path) -> None:
+    # 640x480 (the issue's resolution): DIS lags the fast, hand-occluded steps of the can (0.02-0.04 rad each,
+    # about its axis); the photometric + point-to-plane refinement of each step brings them within the targets
+    from ditto_core.bench.make import make_episode
+
+    ep = make_episode(tmp_path / "coke", "coke_tray", seed=0, resolution=(640, 480), write_masks=True)
+    _, step0, chain0 = _errors(ep, ExtractConfig(refine=False))
+    _, step, chain = _errors(ep)
+    assert step[:, 0].max() < 0.01 and step[:, 1].max() < 0.002  # per step < 0.01 rad / 2 mm
+    assert chain[:, 0].max() < 0.03 and chain[:, 1].max() < 0.005  # chained < 0.03 rad / 5 mm
+    assert step[:, 0].max() < step0[:, 0].max() / 3 and chain[:, 0].max() < chain0[:, 0].max() / 3
 
 
 @pytest.mark.slow
@@ -74,7 +88,7 @@ def test_object_hidden_in_the_hand_is_tracked_with_the_hand(episodes: dict[str, 
     # the tennis ball shows 2-20 px for most of the demo: it used to fail; now it is tracked with the hand
     traj, step, chain = _errors(episodes["tennisball"])
     assert any("tracked together with the hand" in w for w in traj.warnings)  # type: ignore[attr-defined]
-    assert chain[:, 1].max() < 0.015 and chain[:, 0].max() < 0.15
+    assert chain[:, 1].max() < 0.005 and chain[:, 0].max() < 0.05
 
 
 @pytest.mark.slow

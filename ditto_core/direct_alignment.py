@@ -1,0 +1,232 @@
+"""Direct RGB-D refinement of one rigid object motion: photometric + point-to-plane Gauss-Newton.
+
+Dense flow (DIS) estimates each pixel's displacement from an 8-12 px patch: on fast steps between sampled
+frames it lags the true motion by a few tenths of a pixel and follows the shading of curved surfaces under the
+benchmark's positional lights, and the RANSAC + SVD fit (5 mm threshold) keeps those biased pairs, so the
+step's rotation is off by up to 0.04-0.08 rad (docs/core.md). This module refines the fitted motion ``M`` with
+the rigid model itself, as dense RGB-D odometry does for a camera (Steinbruecker et al. 2011, Kerl et al.
+2013), restricted to the object:
+
+- **photometric term**: every object pixel ``p`` of image a (mask eroded by ``erode`` px, valid depth) is
+  lifted to ``X_p`` and must look the same at ``pi(M X_p)`` in image b, up to an affine brightness change
+  (gain, bias) that absorbs a global shading change: ``r_p = I_b(pi(M X_p)) - (g I_a(p) + c)``; residuals are
+  only counted where ``pi(M X_p)`` lies inside b's (eroded) object mask, which drops pixels hidden by the hand
+  in b;
+- **geometric term**: point-to-plane distance of ``M X_p`` to b's depth surface at the same pixel (projective
+  association, normals from the organised cloud), which fixes the motion's components that the surface shape
+  observes, with the photometric term fixing the rest (e.g. the turn of a can about its axis).
+
+Both terms use Huber weights scaled by their residuals' MAD; Gauss-Newton on a left perturbation
+``M <- exp(xi) M``, coarse to fine over Gaussian blurs ``sigmas``. Pure numpy/OpenCV, on crops around the
+masks; ~10-40 ms per step at 640x480.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ditto_core.camera import Intrinsics, lift_pixels, valid_depth
+from ditto_core.rigid import rotation_angle
+
+__all__ = ["DirectRefinement", "refine_motion_direct", "se3_exp", "motion_change"]
+
+
+@dataclass(frozen=True)
+class DirectRefinement:
+    """Result of :func:`refine_motion_direct`.
+
+    Attributes:
+        T_b_a: (4, 4) refined motion, camera a -> camera b, metres.
+        pixels: object pixels of a used (eroded mask, valid depth, after subsampling).
+        used: pixels whose projection fell inside b's mask at the last iteration.
+        iterations: Gauss-Newton iterations run over all scales.
+        gain, bias: the affine brightness change of the photometric term (b ~ gain * a + bias).
+    """
+
+    T_b_a: np.ndarray
+    pixels: int
+    used: int
+    iterations: int
+    gain: float
+    bias: float
+
+
+def se3_exp(omega: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(4, 4) transform with rotation ``exp([omega]x)`` (Rodrigues) and translation ``v`` (first-order SE(3))."""
+    th = float(np.linalg.norm(omega))
+    W = np.array([[0.0, -omega[2], omega[1]], [omega[2], 0.0, -omega[0]], [-omega[1], omega[0], 0.0]])
+    a, b = (1.0, 0.5) if th < 1e-12 else (np.sin(th) / th, (1.0 - np.cos(th)) / th**2)
+    R = np.eye(3) + a * W + b * (W @ W)
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = v
+    return T
+
+
+def _sample(field: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear samples (N,) or (N, C) of an (H, W[, C]) float32 field at pixels (u, v); borders replicated."""
+    n = len(u)
+    cols = 1024  # cv2.remap needs map sides below 32767
+    rows = max(1, -(-n // cols))
+    mu = np.zeros(rows * cols, np.float32)
+    mv = np.zeros(rows * cols, np.float32)
+    mu[:n], mv[:n] = u, v
+    out = cv2.remap(field, mu.reshape(rows, cols), mv.reshape(rows, cols), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+    return out.reshape(rows * cols, -1)[:n] if out.ndim == 3 else out.reshape(-1)[:n]
+
+
+def _box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int]:
+    vs, us = np.nonzero(mask)
+    h, w = mask.shape
+    return (
+        max(0, int(us.min()) - pad),
+        max(0, int(vs.min()) - pad),
+        min(w, int(us.max()) + pad + 1),
+        min(h, int(vs.max()) + pad + 1),
+    )
+
+
+def _huber_weights(r: np.ndarray, k: float = 1.345) -> np.ndarray:
+    """Huber IRLS weights divided by the squared robust scale (1.4826 MAD), so terms of different units add."""
+    scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    return np.minimum(1.0, k * scale / np.maximum(np.abs(r), 1e-12)) / scale**2
+
+
+def _organised_cloud(depth: np.ndarray, K: Intrinsics, x0: int, y0: int) -> tuple[np.ndarray, np.ndarray]:
+    """(h, w, 3) points and unit normals (NaN where invalid) of a depth crop whose top-left pixel is (x0, y0).
+
+    The depth is smoothed (normalised Gaussian, sigma 1 px, valid pixels only) before the normals are taken
+    from central differences, so the depth noise does not swamp them."""
+    ok = valid_depth(depth)
+    d = np.where(ok, depth, 0.0).astype(np.float32)
+    wsum = cv2.GaussianBlur(ok.astype(np.float32), (0, 0), 1.0)
+    d = (cv2.GaussianBlur(d, (0, 0), 1.0) / np.maximum(wsum, 1e-6)).astype(np.float32)
+    d[~ok] = np.nan
+    h, w = d.shape
+    uu, vv = np.meshgrid(np.arange(w, dtype=np.float32) + x0, np.arange(h, dtype=np.float32) + y0)
+    P = np.dstack([(uu - K.cx) / K.fx * d, (vv - K.cy) / K.fy * d, d]).astype(np.float32)
+    du = np.full_like(P, np.nan)
+    dv = np.full_like(P, np.nan)
+    du[:, 1:-1] = P[:, 2:] - P[:, :-2]
+    dv[1:-1] = P[2:] - P[:-2]
+    N = np.cross(du, dv)
+    N /= np.maximum(np.linalg.norm(N, axis=2, keepdims=True), 1e-12)
+    return P, N.astype(np.float32)
+
+
+def refine_motion_direct(
+    gray_a: np.ndarray,
+    depth_a: np.ndarray,
+    mask_a: np.ndarray,
+    gray_b: np.ndarray,
+    depth_b: np.ndarray,
+    mask_b: np.ndarray,
+    K: Intrinsics,
+    T_b_a: np.ndarray,
+    *,
+    sigmas: tuple[float, ...] = (1.5, 0.8),
+    iterations: int = 8,
+    erode: int = 2,
+    geometric_weight: float = 1.0,
+    max_pixels: int | None = 2000,
+    seed: int = 0,
+) -> DirectRefinement:
+    """Refine the object motion ``T_b_a`` (a -> b, camera frames, one camera ``K``) on the images themselves.
+
+    Args:
+        gray_a, gray_b: (H, W) uint8 or float grey images.
+        depth_a, depth_b: (H, W) float depth, metres (NaN/0 invalid).
+        mask_a, mask_b: (H, W) bool object masks in a and b.
+        K: intrinsics of both images.
+        T_b_a: (4, 4) initial motion (e.g. the flow + RANSAC fit); must be within about a pixel.
+        sigmas: Gaussian blurs (pixels) of the coarse-to-fine passes.
+        iterations: most Gauss-Newton iterations per pass.
+        erode: object masks are eroded by this many pixels (the silhouette and occlusion borders mix colours).
+        geometric_weight: weight of the point-to-plane term relative to the photometric one (both are
+            normalised by their robust scales); 0 = photometric only.
+        max_pixels: at most this many object pixels (seeded subset); None = all.
+
+    Returns:
+        :class:`DirectRefinement`; ``T_b_a`` is the input unchanged when fewer than 6 pixels can be used.
+    """
+    ker = np.ones((2 * erode + 1, 2 * erode + 1), np.uint8)
+    ma = cv2.erode(mask_a.astype(np.uint8), ker) > 0 if erode > 0 else mask_a.astype(bool)
+    mb = cv2.erode(mask_b.astype(np.uint8), ker) > 0 if erode > 0 else mask_b.astype(bool)
+    ma &= valid_depth(depth_a)
+    M = np.asarray(T_b_a, dtype=np.float64).copy()
+    if ma.sum() < 6 or mb.sum() < 6:
+        return DirectRefinement(M, int(ma.sum()), 0, 0, 1.0, 0.0)
+    va, ua = np.nonzero(ma)
+    if max_pixels is not None and len(va) > max_pixels:
+        keep = np.sort(np.random.default_rng(seed).choice(len(va), size=max_pixels, replace=False))
+        va, ua = va[keep], ua[keep]
+    X = lift_pixels(np.stack([ua, va], axis=1), depth_a[va, ua], K)
+    # work on crops: b's around its mask (the projections must land inside it anyway), a's around its mask
+    pad = int(np.ceil(3 * max(sigmas))) + 2
+    ax0, ay0, ax1, ay1 = _box(ma, pad)
+    bx0, by0, bx1, by1 = _box(mb, pad)
+    mb_c = mb[by0:by1, bx0:bx1].astype(np.float32)
+    hb, wb = mb_c.shape
+    P, Nrm = _organised_cloud(depth_b[by0:by1, bx0:bx1], K, bx0, by0) if geometric_weight > 0 else (None, None)
+    fx, fy, cx, cy = K.fx, K.fy, K.cx - bx0, K.cy - by0  # principal point in b's crop
+    gain, bias = 1.0, 0.0
+    used, its = 0, 0
+    ga = np.asarray(gray_a[ay0:ay1, ax0:ax1], dtype=np.float32)
+    gb = np.asarray(gray_b[by0:by1, bx0:bx1], dtype=np.float32)
+    for s in sigmas:
+        A = cv2.GaussianBlur(ga, (0, 0), s)
+        B = cv2.GaussianBlur(gb, (0, 0), s)
+        gx = cv2.Sobel(B, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(B, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        Ia = A[va - ay0, ua - ax0].astype(np.float64)
+        for _ in range(iterations):
+            its += 1
+            Y = np.einsum("ij,nj->ni", M[:3, :3], X) + M[:3, 3]
+            z = Y[:, 2]
+            u = fx * Y[:, 0] / z + cx
+            v = fy * Y[:, 1] / z + cy
+            ok = (z > 0) & (u > 1) & (u < wb - 2) & (v > 1) & (v < hb - 2)
+            ok &= _sample(mb_c, u, v) > 0.99
+            used = int(ok.sum())
+            if used < 6:
+                break
+            u, v, Y, z, Iao = u[ok], v[ok], Y[ok], z[ok], Ia[ok]
+            r = _sample(B, u, v).astype(np.float64) - (gain * Iao + bias)
+            Gx, Gy = _sample(gx, u, v), _sample(gy, u, v)
+            Jp = np.stack([Gx * fx / z, Gy * fy / z, -(Gx * fx * Y[:, 0] + Gy * fy * Y[:, 1]) / z**2], axis=1)
+            J = np.concatenate([np.cross(Y, Jp), Jp, -Iao[:, None], -np.ones((used, 1))], axis=1)
+            w = _huber_weights(r)
+            Jw = J * w[:, None]
+            H = Jw.T @ J
+            g = Jw.T @ r
+            if P is not None and Nrm is not None:
+                Pb = _sample(P, u, v).astype(np.float64)
+                Nb = _sample(Nrm, u, v).astype(np.float64)
+                og = np.all(np.isfinite(Pb), axis=1) & np.all(np.isfinite(Nb), axis=1)
+                if og.sum() >= 6:
+                    Yg, Ng = Y[og], Nb[og]
+                    rg = np.einsum("ij,ij->i", Ng, Yg - Pb[og])
+                    Jg = np.concatenate([np.cross(Yg, Ng), Ng], axis=1)
+                    wg = _huber_weights(rg) * geometric_weight
+                    Jgw = Jg * wg[:, None]
+                    H[:6, :6] += Jgw.T @ Jg
+                    g[:6] += Jgw.T @ rg
+            try:
+                dx = -np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(8), g)
+            except np.linalg.LinAlgError:
+                break
+            M = se3_exp(dx[:3], dx[3:6]) @ M
+            gain, bias = gain + float(dx[6]), bias + float(dx[7])
+            if np.linalg.norm(dx[:3]) < 1e-4 and np.linalg.norm(dx[3:6]) < 1e-5:  # 0.1 mrad, 0.01 mm
+                break
+    return DirectRefinement(M, len(va), used, its, gain, bias)
+
+
+def motion_change(T1: np.ndarray, T2: np.ndarray, point: np.ndarray) -> tuple[float, float]:
+    """(rotation angle rad, displacement m of ``point``) between two motions: how far a refinement moved."""
+    p = np.append(np.asarray(point, dtype=np.float64), 1.0)
+    return rotation_angle(T1[:3, :3] @ T2[:3, :3].T), float(np.linalg.norm((T1 @ p - T2 @ p)[:3]))

@@ -1,0 +1,217 @@
+"""One step of object tracking (paper Sec. III-A): masked correspondences between two RGB-D frames, lifted with
+depth, and the rigid motion of the object from a RANSAC + SVD fit (``ditto_core.rigid``).
+
+The correspondences are computed on crops around the object (tight, re-centred on b's mask and upscaled for small
+objects when both masks are known), with everything outside both masks filled with the object's mean colour.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ditto_core.camera import Intrinsics, lift_pixels
+from ditto_core.correspondence.base import CorrespondenceMethod, Correspondences
+from ditto_core.errors import TrackingFailed
+from ditto_core.rigid import RigidFit, fit_rigid_ransac
+
+__all__ = ["depth_at", "lift_correspondences", "fill_outside", "estimate_motion"]
+
+
+def depth_at(depth: np.ndarray, uv: np.ndarray, *, max_step: float = 0.01) -> np.ndarray:
+    """Depth (N,) at sub-pixel positions (u, v): bilinear between the 4 neighbouring pixels when all are valid
+    and within ``max_step`` metres of each other (one surface), else the nearest pixel's; NaN outside.
+
+    Bilinear matters on slanted surfaces, where the nearest pixel's depth is off by up to half a pixel's slope.
+    """
+    h, w = depth.shape
+    u = np.asarray(uv[:, 0], dtype=np.float64)
+    v = np.asarray(uv[:, 1], dtype=np.float64)
+    z = np.full(u.shape[0], np.nan)
+    ui, vi = np.rint(u).astype(np.int64), np.rint(v).astype(np.int64)
+    near = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+    z[near] = depth[vi[near], ui[near]]
+    u0, v0 = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = (u0 >= 0) & (u0 < w - 1) & (v0 >= 0) & (v0 < h - 1)
+    idx = np.flatnonzero(inside)
+    if idx.size:
+        a0, b0 = u0[idx], v0[idx]
+        z00, z10 = depth[b0, a0], depth[b0, a0 + 1]
+        z01, z11 = depth[b0 + 1, a0], depth[b0 + 1, a0 + 1]
+        q = np.stack([z00, z10, z01, z11], axis=1).astype(np.float64)
+        with np.errstate(invalid="ignore"):
+            ok = np.all(np.isfinite(q), axis=1) & (q.max(axis=1) - q.min(axis=1) < max_step)
+        fu, fv = (u - u0)[idx], (v - v0)[idx]
+        bil = (z00 * (1 - fu) + z10 * fu) * (1 - fv) + (z01 * (1 - fu) + z11 * fu) * fv
+        z[idx[ok]] = bil[ok]
+    return z
+
+
+def lift_correspondences(
+    corr: Correspondences, depth_a: np.ndarray, depth_b: np.ndarray, K_a: Intrinsics, K_b: Intrinsics
+) -> tuple[np.ndarray, np.ndarray]:
+    """Lift matched pixels with their images' depth (nearest pixel) to two (N, 3) camera-frame point sets
+    (metres); pairs with invalid depth on either side are NaN rows."""
+    pa = lift_pixels(corr.points_a, depth_at(depth_a, corr.points_a), K_a)
+    pb = lift_pixels(corr.points_b, depth_at(depth_b, corr.points_b), K_b)
+    bad = ~(np.all(np.isfinite(pa), axis=1) & np.all(np.isfinite(pb), axis=1))
+    pa[bad] = np.nan
+    pb[bad] = np.nan
+    return pa, pb
+
+
+def _crop_box(mask: np.ndarray, margin: int | None) -> tuple[int, int, int, int]:
+    h, w = mask.shape
+    if margin is None:
+        return 0, 0, w, h
+    vs, us = np.nonzero(mask)
+    bw, bh = int(us.max() - us.min() + 1), int(vs.max() - vs.min() + 1)
+    m = max(int(margin), bw // 2, bh // 2)
+    return (
+        max(0, int(us.min()) - m),
+        max(0, int(vs.min()) - m),
+        min(w, int(us.max()) + m + 1),
+        min(h, int(vs.max()) + m + 1),
+    )
+
+
+def fill_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Copy of (H, W, 3) ``image`` with the pixels outside ``mask`` set to the mean colour inside it."""
+    out = image.copy()
+    if mask.any():
+        out[~mask] = image[mask].mean(axis=0).astype(image.dtype)
+    return out
+
+
+def _tight_crops(
+    mask_a: np.ndarray, mask_b: np.ndarray, margin: int, target: int, max_upscale: int
+) -> tuple[tuple[int, int, int, int], tuple[int, int], int]:
+    """a's crop box (x0, y0, x1, y1) around its mask, b's crop origin (same size, centred on b's mask by the
+    mask-centroid shift) and the integer upscaling factor."""
+    h, w = mask_a.shape
+    va, ua = np.nonzero(mask_a)
+    vb, ub = np.nonzero(mask_b)
+    bw, bh = int(ua.max() - ua.min() + 1), int(va.max() - va.min() + 1)
+    m = max(int(margin), max(bw, bh) // 2)
+    x0, y0 = max(0, int(ua.min()) - m), max(0, int(va.min()) - m)
+    x1, y1 = min(w, int(ua.max()) + m + 1), min(h, int(va.max()) + m + 1)
+    bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
+    by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
+    scale = int(np.clip(np.ceil(target / max(bw, bh)), 1, max(1, max_upscale))) if target > 0 else 1
+    return (x0, y0, x1, y1), (bx, by), scale
+
+
+def _correspond_tight(
+    method: CorrespondenceMethod,
+    rgb_a: np.ndarray,
+    mask_a: np.ndarray,
+    rgb_b: np.ndarray,
+    mask_b: np.ndarray,
+    margin: int,
+    target: int,
+    max_upscale: int,
+) -> Correspondences:
+    """Correspondences on tight, re-centred, upscaled crops of the mask-filled images (full-image pixels).
+
+    With an upscaling factor s only the correspondences of crop pixels on every s-th row and column are kept
+    (one per original pixel, so inlier counts stay comparable); their positions are mapped back exactly."""
+    import cv2
+
+    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale)
+    cw, ch = x1 - x0, y1 - y0
+    A = rgb_a[y0:y1, x0:x1]
+    B = rgb_b[by : by + ch, bx : bx + cw]
+    M = mask_a[y0:y1, x0:x1]
+    if s > 1:
+        size = (cw * s, ch * s)
+        A = cv2.resize(A, size, interpolation=cv2.INTER_CUBIC)
+        B = cv2.resize(B, size, interpolation=cv2.INTER_CUBIC)
+        # source pixels at the centres of the original pixels only: crop pixel s*i + (s-1)/2 -> original i
+        grid = np.zeros((ch * s, cw * s), dtype=bool)
+        grid[s // 2 :: s, s // 2 :: s] = True
+        M = np.repeat(np.repeat(M, s, axis=0), s, axis=1) & grid
+    c = method(np.ascontiguousarray(A), np.ascontiguousarray(B), M)
+    scale = float(s)
+    return Correspondences(
+        (c.points_a + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64),
+        (c.points_b + 0.5) / scale - 0.5 + np.array([bx, by], dtype=np.float64),
+        c.confidence,
+    )
+
+
+def estimate_motion(
+    method: CorrespondenceMethod,
+    rgb_a: np.ndarray,
+    depth_a: np.ndarray,
+    mask_a: np.ndarray,
+    rgb_b: np.ndarray,
+    depth_b: np.ndarray,
+    K_a: Intrinsics,
+    K_b: Intrinsics,
+    *,
+    mask_b: np.ndarray | None = None,
+    threshold: float = 0.005,
+    iterations: int = 1000,
+    max_correspondences: int | None = 20000,
+    crop_margin: int | None = None,
+    tight_margin: int | None = None,
+    crop_target: int = 0,
+    max_upscale: int = 1,
+    seed: int = 0,
+) -> tuple[RigidFit, int, dict[str, float], np.ndarray]:
+    """The rigid motion of the masked object from image a to image b (both camera frames).
+
+    ``mask_b`` (optional, the object mask in image b): when given, both images are filled outside their masks
+    (:func:`fill_outside`) before the correspondences are computed, and with ``crop_margin`` b's crop is
+    centred on b's mask (same size as a's crop around a's mask). With ``mask_b`` and ``tight_margin`` the
+    crops are tight instead (box + max(tight_margin, half the box)) and upscaled by an integer factor until the
+    object's box side reaches ``crop_target`` pixels (at most ``max_upscale``).
+
+    Returns:
+        (fit, number of lifted pairs, timings {"correspondences", "fit"} in seconds, (N, 2) inlier pixels in b).
+        ``fit.T_b_a`` maps camera-a points of the object to camera b.
+
+    Raises:
+        TrackingFailed: fewer than 3 lifted pairs or no rigid motion with 3 inliers.
+    """
+    t0 = time.perf_counter()
+    use_b = mask_b is not None and mask_b.shape == rgb_b.shape[:2] and bool(mask_b.any())
+    if use_b:
+        assert mask_b is not None
+        rgb_a = fill_outside(rgb_a, mask_a)
+        rgb_b = fill_outside(rgb_b, mask_b)
+    if use_b and tight_margin is not None and rgb_a.shape == rgb_b.shape:
+        assert mask_b is not None
+        corr = _correspond_tight(method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale)
+    elif crop_margin is not None and rgb_a.shape == rgb_b.shape:
+        x0, y0, x1, y1 = _crop_box(mask_a, crop_margin)
+        bx, by = x0, y0
+        if use_b:
+            # Centre b's window on b's mask so that large motions between sampled frames (100+ px on the
+            # benchmark) become small residual flow: a re-detection crop, as the paper does with CNOS.
+            assert mask_b is not None
+            va, ua = np.nonzero(mask_a)
+            vb, ub = np.nonzero(mask_b)
+            h, w = mask_b.shape
+            bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
+            by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
+        corr = method(rgb_a[y0:y1, x0:x1], rgb_b[by : by + (y1 - y0), bx : bx + (x1 - x0)], mask_a[y0:y1, x0:x1])
+        corr = Correspondences(
+            corr.points_a + np.array([x0, y0], dtype=np.float64),
+            corr.points_b + np.array([bx, by], dtype=np.float64),
+            corr.confidence,
+        )
+    else:
+        corr = method(rgb_a, rgb_b, mask_a)
+    t1 = time.perf_counter()
+    if max_correspondences is not None and len(corr) > max_correspondences:
+        keep = np.random.default_rng(seed).choice(len(corr), size=max_correspondences, replace=False)
+        corr = corr.subset(np.sort(keep))
+    pa, pb = lift_correspondences(corr, depth_a, depth_b, K_a, K_b)
+    n_valid = int(np.count_nonzero(np.isfinite(pa[:, 0])))
+    if n_valid < 3:
+        raise TrackingFailed(f"only {n_valid} correspondences with valid depth on both sides ({len(corr)} matched)")
+    fit = fit_rigid_ransac(pa, pb, threshold=threshold, max_iterations=iterations, seed=seed)
+    t2 = time.perf_counter()
+    return fit, n_valid, {"correspondences": t1 - t0, "fit": t2 - t1}, corr.points_b[fit.inliers]

@@ -1,0 +1,100 @@
+"""Direct (photometric + point-to-plane) refinement of one step's motion, ditto_core.direct_alignment."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from ditto_core.camera import lift_depth
+from ditto_core.direct_alignment import motion_change, refine_motion_direct, se3_exp
+from ditto_core.recording import MaskKind
+from tests.core.synth import small_sequence
+
+
+def _rotvec_matrix(w: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(w).as_matrix()
+
+
+def test_se3_exp_is_rodrigues() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        w, v = rng.normal(size=3) * rng.uniform(0, 2), rng.normal(size=3)
+        T = se3_exp(w, v)
+        assert np.allclose(T[:3, :3], _rotvec_matrix(w), atol=1e-12)
+        assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12) and np.isclose(np.linalg.det(T), 1.0)
+        assert np.allclose(T[:3, 3], v) and np.allclose(T[3], [0, 0, 0, 1])
+    assert np.allclose(se3_exp(np.zeros(3), np.zeros(3)), np.eye(4))
+
+
+@pytest.fixture(scope="module")
+def pair() -> dict[str, object]:
+    seq = small_sequence(seed=5)
+    rec = seq.recording
+    a, b = 3, 4
+    return {
+        "gray_a": cv2.cvtColor(rec.rgb(a), cv2.COLOR_RGB2GRAY),
+        "gray_b": cv2.cvtColor(rec.rgb(b), cv2.COLOR_RGB2GRAY),
+        "depth_a": rec.depth(a),
+        "depth_b": rec.depth(b),
+        "mask_a": rec.mask(MaskKind.OBJECT, a),
+        "mask_b": rec.mask(MaskKind.OBJECT, b),
+        "K": rec.intrinsics,
+        "true": seq.T_cam_body[b] @ np.linalg.inv(seq.T_cam_body[a]),
+    }
+
+
+def _centroid(p: dict[str, object]) -> np.ndarray:
+    pts, _ = lift_depth(p["depth_a"], p["K"], p["mask_a"])  # type: ignore[arg-type]
+    return pts.mean(axis=0)
+
+
+@pytest.mark.parametrize("geometric_weight", [1.0, 0.0])
+def test_refinement_recovers_the_true_motion_from_a_perturbed_start(
+    pair: dict[str, object], geometric_weight: float
+) -> None:
+    true = pair["true"]
+    assert isinstance(true, np.ndarray)
+    c = _centroid(pair)
+    # a start 0.03 rad and ~1.5 mm off (the size of DIS's error on fast benchmark steps), about the object
+    D = se3_exp(np.array([0.01, -0.02, 0.02]), np.zeros(3))
+    D[:3, 3] = c - D[:3, :3] @ c + np.array([0.001, -0.0005, 0.001])
+    start = true @ D
+    r0, t0 = motion_change(start, true, c)
+    assert r0 > 0.025 and t0 > 0.001
+    ref = refine_motion_direct(
+        pair["gray_a"], pair["depth_a"], pair["mask_a"], pair["gray_b"], pair["depth_b"], pair["mask_b"],  # type: ignore[arg-type]
+        pair["K"], start, geometric_weight=geometric_weight,  # type: ignore[arg-type]
+    )  # fmt: skip
+    r1, t1 = motion_change(ref.T_b_a, true, c)
+    assert r1 < 0.004 and t1 < 0.0005, (r1, t1)
+    assert ref.used > 0.5 * ref.pixels > 100
+    assert np.allclose(ref.T_b_a[:3, :3] @ ref.T_b_a[:3, :3].T, np.eye(3), atol=1e-9)
+
+
+def test_refinement_absorbs_a_brightness_change(pair: dict[str, object]) -> None:
+    true = pair["true"]
+    assert isinstance(true, np.ndarray)
+    c = _centroid(pair)
+    g_b = np.asarray(pair["gray_b"], dtype=np.float32) * 0.8 + 20.0  # b darker, with an offset
+    start = true @ se3_exp(np.array([0.0, 0.0, 0.02]), np.zeros(3))
+    ref = refine_motion_direct(
+        pair["gray_a"], pair["depth_a"], pair["mask_a"], g_b, pair["depth_b"], pair["mask_b"],  # type: ignore[arg-type]
+        pair["K"], start,  # type: ignore[arg-type]
+    )  # fmt: skip
+    r1, t1 = motion_change(ref.T_b_a, true, c)
+    assert r1 < 0.004 and t1 < 0.0005, (r1, t1)
+    assert abs(ref.gain - 0.8) < 0.05 and abs(ref.bias - 20.0) < 8.0
+
+
+def test_too_few_pixels_return_the_start_unchanged(pair: dict[str, object]) -> None:
+    m = np.zeros_like(pair["mask_a"])  # type: ignore[arg-type]
+    m[100:103, 100:103] = True
+    start = se3_exp(np.array([0.0, 0.01, 0.0]), np.array([0.01, 0.0, 0.0]))
+    ref = refine_motion_direct(
+        pair["gray_a"], pair["depth_a"], m, pair["gray_b"], pair["depth_b"], pair["mask_b"],  # type: ignore[arg-type]
+        pair["K"], start,  # type: ignore[arg-type]
+    )  # fmt: skip
+    assert np.array_equal(ref.T_b_a, start) and ref.iterations == 0
