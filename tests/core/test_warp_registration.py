@@ -136,3 +136,56 @@ def test_config_and_backwards_compatible_document() -> None:
         }
     )
     assert old.match_source == {}
+
+
+def _box_surface(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points and outward normals on the 4 sides and the top of an 8 x 6 x 12 cm box standing at the origin."""
+    half = np.array([0.04, 0.03, 0.06])
+    face = rng.integers(0, 5, n)
+    p = rng.uniform(-1, 1, (n, 3)) * half
+    nrm = np.zeros((n, 3))
+    for f, (axis, sign) in enumerate([(0, 1), (0, -1), (1, 1), (1, -1), (2, 1)]):
+        sel = face == f
+        p[sel, axis] = sign * half[axis]
+        nrm[sel, axis] = sign
+    p[:, 2] += half[2]
+    return p, nrm
+
+
+def test_batched_icp_recovers_yaw_and_shift() -> None:
+    from scipy.spatial import cKDTree
+
+    from ditto_core.registration import RegistrationConfig, _icp, _rz
+
+    rng = np.random.default_rng(0)
+    src, src_n = _box_surface(rng, 400)
+    tgt, tgt_n = _box_surface(rng, 3000)
+    yaw_true, shift_true = 0.25, np.array([0.012, -0.008])
+    tgt = np.einsum("ij,nj->ni", _rz(np.asarray(yaw_true)), tgt)
+    tgt[:, :2] += shift_true
+    tgt_n = np.einsum("ij,nj->ni", _rz(np.asarray(yaw_true)), tgt_n)
+    eye = np.array([0.0, -0.5, 0.4])  # every face but the back one is seen
+    cfg = RegistrationConfig(icp_iterations=30)
+    yaws, shifts = _icp(src, src_n, eye, cKDTree(tgt), tgt, tgt_n, np.array([0.0, 0.1]), np.zeros((2, 2)), cfg)
+    for y, s in zip(yaws, shifts, strict=True):  # both hypotheses converge to the truth
+        assert abs(y - yaw_true) < 2e-3 and np.linalg.norm(s - shift_true) < 1e-3, (y, s)
+
+
+def test_plane_frame_parametrisation_round_trip(seq: SyntheticSequence) -> None:
+    from ditto_core.registration import _camera_transform, _yaw_shift
+
+    demo = seq.recording
+    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7).recording
+    dv = prepare_view(demo.rgb(0), demo.depth(0), demo.intrinsics, segments=False)
+    lv = prepare_view(live.rgb(0), live.depth(0), live.intrinsics, segments=True)
+    E = lv.E
+    np.testing.assert_allclose(E.T @ E, np.eye(3), atol=1e-12)
+    assert np.linalg.det(E) > 0 and abs(lv.plane.height(lv.origin[None])[0]) < 1e-9
+    for yaw, shift in [(0.0, np.zeros(2)), (0.7, np.array([0.05, -0.04])), (-2.5, np.array([-0.1, 0.2]))]:
+        T = _camera_transform(dv, lv, yaw, shift)
+        np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+        y2, s2 = _yaw_shift(dv, lv, T)
+        assert abs((y2 - yaw + np.pi) % (2 * np.pi) - np.pi) < 1e-9 and np.allclose(s2, shift, atol=1e-12)
+        # a point on the demo table stays on the live table (the tabletop prior)
+        foot = dv.origin + 0.1 * dv.E[:, 0] + 0.05 * dv.E[:, 1]
+        assert abs(lv.plane.height(transform_points(T, foot[None]))[0]) < 1e-9
