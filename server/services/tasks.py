@@ -191,7 +191,8 @@ def write_masks(
     only_frames: set[int] | None,
 ) -> int:
     """Store masks; without ``only_frames`` imported/edited masks are kept (automatic results never
-    overwrite a user's work), with it every mask of those frames is replaced."""
+    overwrite a user's work), with it every mask of those frames is replaced: a kind the new result has
+    no mask for on such a frame is deleted."""
     encoded: list[tuple[str, int, str]] = []
     created: list[str] = []
     with ctx.db.read() as s:
@@ -236,6 +237,13 @@ def write_masks(
                 else:
                     continue
                 n += 1
+            if only_frames is not None:
+                written = {(frame_ids.get(i), kind) for kind, i, _ in encoded}
+                wanted = {frame_ids[i] for i in only_frames if i in frame_ids}
+                for (fid, kind), row in existing.items():
+                    if fid in wanted and (fid, kind) not in written:
+                        old.append(row.sha)
+                        s.delete(row)
             schedule_gc(s, old)
     except BaseException:
         for sha in created:

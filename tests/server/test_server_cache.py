@@ -91,6 +91,12 @@ def test_every_write_path_is_visible_right_after_it(client: TestClient, settings
     assert write_masks(ctx, did, masks, source=MaskSource.AUTO, only_frames=None) == 5
     assert _get(client, did)["mask_counts"] == {"object": 4, "secondary": 4, "hand": 0}
     _served_from_cache(client, did)
+    # a prompted re-segmentation of frame 0 replaces all its masks: a kind it has none for is deleted
+    assert write_masks(ctx, did, {"object": {0: m, 1: m}}, source=MaskSource.PROMPT, only_frames={0}) == 1
+    assert _get(client, did)["mask_counts"] == {"object": 4, "secondary": 3, "hand": 0}
+    masks0 = client.get(f"/api/v1/demos/{did}/frames").json()[0]["masks"]
+    assert [(x["kind"], x["source"]) for x in masks0] == [("object", "prompt")]
+    _served_from_cache(client, did)
     with ctx.db.write() as s:  # any ORM write in another process, e.g. a bad flag
         s.scalars(select(Frame).where(Frame.demo_id == did, Frame.index == 3)).one().bad = True
     assert _get(client, did)["bad_frames"] == [3]
