@@ -312,11 +312,14 @@ class _Model:
     radius: float
 
 
-def _model(view: TableView, mask: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator) -> _Model:
+def _model(view: TableView, mask: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator) -> _Model | None:
+    """The demo object's model, or None with fewer than 10 valid-depth pixels in the mask."""
     m = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     if m.sum() < 30:
         m = mask.astype(bool)
     pts, uv = lift_depth(view.depth, view.K, m)
+    if pts.shape[0] < 10:
+        return None
     q = _to_plane(view, pts)
     keep = q[:, 2] > cfg.table_clearance
     if keep.sum() >= 30:
@@ -524,7 +527,7 @@ def register_on_table(
     cfg = config or RegistrationConfig()
     rng = np.random.default_rng(cfg.seed)
     model = _model(demo, mask, cfg, rng)
-    if model.cam.shape[0] < 10:
+    if model is None:
         return None
     # live points standing on the table, plane frame
     pts, _ = lift_depth(live.depth, live.K)
@@ -629,13 +632,16 @@ def score_transform(
     *,
     pairs: tuple[np.ndarray, np.ndarray] | None = None,
     config: RegistrationConfig | None = None,
-) -> Registration:
-    """The scores of one given demo->live transform (e.g. a matcher's fit), without any search."""
+) -> Registration | None:
+    """The scores of one given demo->live transform (e.g. a matcher's fit), without any search; None when the
+    demo mask has (almost) no valid depth."""
     import time
 
     t0 = time.perf_counter()
     cfg = config or RegistrationConfig()
     model = _model(demo, mask, cfg, np.random.default_rng(cfg.seed))
+    if model is None:
+        return None
     T = np.asarray(T, dtype=np.float64)
     place = _to_plane(live, transform_points(T, model.cam.mean(axis=0, keepdims=True)))[0, :2]
     pts, _ = lift_depth(live.depth, live.K)

@@ -360,18 +360,21 @@ def warp_trajectory(
         if tv is not None and usable and m.fit is not None:
             check = score_transform(tv[0], mask, tv[1], m.fit.T_b_a, pairs=m.pairs, config=cfg.registration_config)
         strong = usable and m.fit is not None and m.fit.num_inliers >= cfg.warn_inliers
-        if tv is not None and not (cfg.registration == "fallback" and strong and check is not None and check.accepted):
+        # A matcher fit is independent evidence: it is verified when the moved demo points land on the live surface
+        # and not in free space (coverage is not required: a large or articulated object's neighbourhood holds
+        # much else, e.g. a cabinet's carcass around its door)
+        rc = cfg.registration_config
+        verified = check is not None and check.fitness >= rc.min_fitness and check.violation <= rc.max_violation
+        if tv is not None and not (cfg.registration == "fallback" and strong and verified):
             seeds = [m.fit.T_b_a] if m.fit is not None else []
             reg = register_on_table(tv[0], mask, tv[1], seeds=seeds, pairs=m.pairs, config=cfg.registration_config)
         timings[f"{kind.value}_registration"] = (
             timings.get(f"{kind.value}_registration", 0.0) + time.perf_counter() - t0
         )
         matcher_wins = (
-            reg is None
-            or not reg.accepted
-            or (check is not None and reg.score <= check.score + cfg.registration_config.ambiguity)
+            reg is None or not reg.accepted or (check is not None and reg.score <= check.score + rc.ambiguity)
         )
-        if usable and m.fit is not None and check is not None and check.accepted and matcher_wins:
+        if usable and m.fit is not None and check is not None and verified and matcher_wins:
             source = "matcher" if reg is None else "matcher+registration"
             return m.fit, m.n, m.box, _match_report(m.fit, m.n, check), source
         if reg is not None and reg.accepted:
@@ -394,9 +397,12 @@ def warp_trajectory(
         if usable and m.fit is not None and tv is None:
             return m.fit, m.n, m.box, _match_report(m.fit, m.n), "matcher"
         why = view_problem[0] if tv is None else _describe(reg)
-        head = m.problem or (
-            f"{kind.value}: the matcher's {m.fit.num_inliers if m.fit else 0} inliers disagree with the live depth"
-        )
+        head = m.problem or f"{kind.value}: the matcher's fit could not be checked against the live depth"
+        if not m.problem and m.fit is not None and check is not None:
+            head = (
+                f"{kind.value}: the matcher's {m.fit.num_inliers} inliers are not confirmed by the live depth "
+                f"(fitness {check.fitness:.2f}, free-space violation {check.violation:.2f})"
+            )
         raise WarpFailed(f"{head}; {why}")
 
     report(0.1, "matching the object")
