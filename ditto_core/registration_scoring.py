@@ -1,0 +1,234 @@
+"""Scoring demo->live hypotheses of :mod:`ditto_core.registration` against the live RGB-D view.
+
+The demo object's model (subsampled lifted points with normals, grey and high-pass values), the geometric
+scores of a hypothesis (projected into the live depth: consistent surface, free-space violation, coverage of
+the live points), its photometric consistency (NCC of grey and difference-of-Gaussians values), its
+agreement with feature matches, and the batched local refinement over shifts and yaws. Vectorised numpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from ditto_core.camera import lift_depth, project_points
+from ditto_core.rigid import rotation_angle, transform_points
+
+if TYPE_CHECKING:
+    from ditto_core.registration import RegistrationConfig, TableView
+
+__all__: list[str] = []  # internal to ditto_core.registration
+
+
+def _to_plane(view: TableView, p: np.ndarray) -> np.ndarray:
+    return np.einsum("ji,nj->ni", view.E, p - view.origin)
+
+
+def _hs_hist(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+    h = cv2.calcHist([hsv], [0, 1], mask.astype(np.uint8), [18, 8], [0, 180, 0, 256]).ravel()
+    return h / max(float(h.sum()), 1e-9)
+
+
+def _normals(points: np.ndarray, toward: np.ndarray) -> np.ndarray:
+    """(N, 3) unit normals (open3d, 12 neighbours), oriented toward the point ``toward``."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(12))
+    n = np.asarray(pc.normals)
+    flip = np.einsum("ni,ni->n", n, toward - points) < 0
+    n[flip] *= -1
+    return n
+
+
+def _rz(theta: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.zeros((*np.shape(theta), 3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+@dataclass(frozen=True)
+class _Model:
+    """The demo object: subsampled points (camera a and plane frame), front normals, pixels, grey values."""
+
+    cam: np.ndarray
+    plane: np.ndarray
+    normals: np.ndarray
+    plane_normals: np.ndarray
+    gray: np.ndarray
+    highpass: np.ndarray
+    hist: np.ndarray
+    height: float
+    radius: float
+
+
+def _model(view: TableView, mask: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator) -> _Model | None:
+    """The demo object's model, or None with fewer than 10 valid-depth pixels in the mask."""
+    m = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if m.sum() < 30:
+        m = mask.astype(bool)
+    pts, uv = lift_depth(view.depth, view.K, m)
+    if pts.shape[0] < 10:
+        return None
+    q = _to_plane(view, pts)
+    keep = q[:, 2] > cfg.table_clearance
+    if keep.sum() >= 30:
+        pts, uv, q = pts[keep], uv[keep], q[keep]
+    if pts.shape[0] > cfg.max_source_points:
+        sel = rng.choice(pts.shape[0], cfg.max_source_points, replace=False)
+        pts, uv, q = pts[sel], uv[sel], q[sel]
+    n = _normals(pts, np.zeros(3)) if pts.shape[0] >= 12 else -pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    centre = np.median(q[:, :2], axis=0)
+    radius = float(np.percentile(np.linalg.norm(q[:, :2] - centre, axis=1), 95))
+    return _Model(
+        pts, q, n, np.einsum("ji,nj->ni", view.E, n), view.gray[uv[:, 1], uv[:, 0]], view.highpass[uv[:, 1], uv[:, 0]],
+        _hs_hist(view.rgb, mask), float(np.percentile(q[:, 2], 98)), radius,
+    )  # fmt: skip
+
+
+def _ncc(a: np.ndarray, b: np.ndarray) -> float:
+    if a.shape[0] < 8:
+        return 0.0
+    a, b = a - a.mean(), b - b.mean()
+    den = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / den) if den > 1e-6 else 0.0
+
+
+@dataclass(frozen=True)
+class _Scored:
+    T: np.ndarray
+    fitness: float
+    violation: float
+    coverage: float
+    photometric: float
+    features: int
+    score: float
+    inliers: np.ndarray
+    rmse: float
+    box: list[int] | None
+    rotation: float
+    place: np.ndarray
+    yaw: float
+    shift: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    candidate: int = -1
+
+
+def _score(
+    model: _Model, demo: TableView, live: TableView, T: np.ndarray, yaw: float, target: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray] | None, cfg: RegistrationConfig,
+) -> _Scored:  # fmt: skip
+    from scipy.spatial import cKDTree
+
+    p = transform_points(T, model.cam)
+    n = np.einsum("ij,nj->ni", T[:3, :3], model.normals)
+    uv = project_points(p, live.K)
+    h, w = live.depth.shape
+    with np.errstate(invalid="ignore"):
+        inside = np.all(np.isfinite(uv), axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1)
+        inside &= (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+    ui = np.zeros(p.shape[0], np.int64)
+    vi = np.zeros(p.shape[0], np.int64)
+    ui[inside], vi[inside] = np.rint(uv[inside, 0]), np.rint(uv[inside, 1])
+    z = np.where(inside, live.depth[vi, ui], np.nan)
+    front = inside & np.isfinite(z) & (np.einsum("ni,ni->n", n, -p) > 0)
+    tol = cfg.consistency + cfg.consistency_z2 * p[:, 2] ** 2
+    dz = p[:, 2] - z
+    with np.errstate(invalid="ignore"):
+        cons = front & (np.abs(dz) < tol)
+        viol = front & (dz < -tol)
+    nf = max(int(front.sum()), 1)
+    fitness, violation = float(cons.sum()) / nf, float(viol.sum()) / nf
+    photometric = 0.0
+    if cons.sum() >= 8:
+        g = live.gray[vi[cons], ui[cons]]
+        hp = live.highpass[vi[cons], ui[cons]]
+        photometric = 0.5 * (_ncc(model.gray[cons], g) + _ncc(model.highpass[cons], hp))
+    coverage = 0.0
+    if target.shape[0]:
+        d, _ = cKDTree(p).query(target, k=1, distance_upper_bound=0.01)
+        coverage = float(np.isfinite(d).mean())
+    feats = 0
+    if pairs is not None and pairs[0].shape[0]:
+        feats = int((np.linalg.norm(transform_points(T, pairs[0]) - pairs[1], axis=1) < 0.01).sum())
+    score = (
+        fitness - cfg.violation_weight * violation + cfg.coverage_weight * coverage
+        + cfg.photometric_weight * photometric + cfg.feature_weight * min(1.0, feats / 12.0)
+    )  # fmt: skip
+    box = None
+    if cons.any():
+        box = [int(np.floor(uv[cons, 0].min())), int(np.floor(uv[cons, 1].min())),
+               int(np.ceil(uv[cons, 0].max())) + 1, int(np.ceil(uv[cons, 1].max())) + 1]  # fmt: skip
+    rmse = float(np.sqrt(np.mean(dz[cons] ** 2))) if cons.any() else float("nan")
+    place = transform_points(T, model.cam.mean(axis=0, keepdims=True))[0]
+    return _Scored(T, fitness, violation, coverage, photometric, feats, float(score), cons, rmse, box,
+                   rotation_angle(T), place, yaw)  # fmt: skip
+
+
+def _distinct(a: _Scored, b: _Scored) -> bool:
+    """Two hypotheses at different places (> 2 cm) or yaws (> 30 deg)."""
+    dyaw = abs((a.yaw - b.yaw + np.pi) % (2 * np.pi) - np.pi)
+    return bool(np.linalg.norm(a.place - b.place) > 0.02 or dyaw > np.radians(30))
+
+
+def _masked_ncc(a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(B,) NCC of (B, N) values a and b over the (B, N) bool mask m (0 with fewer than 8 points)."""
+    cnt = m.sum(1)
+    c = np.maximum(cnt, 1)
+    ma, mb = (a * m).sum(1) / c, (b * m).sum(1) / c
+    da, db = (a - ma[:, None]) * m, (b - mb[:, None]) * m
+    den = np.sqrt((da * da).sum(1) * (db * db).sum(1))
+    return np.where((cnt >= 8) & (den > 1e-6), (da * db).sum(1) / np.maximum(den, 1e-9), 0.0)
+
+
+def _photo_refine(
+    model: _Model, demo: TableView, live: TableView, yaw: float, shift: np.ndarray, src_c: np.ndarray,
+    step: float, cfg: RegistrationConfig,
+) -> tuple[float, np.ndarray]:  # fmt: skip
+    """The best (yaw, shift) of a (2k+1)^2 x 7 grid of shifts (``step`` m) and yaws (about the object's
+    centre) around the given one, by fitness - violation_weight * violation + photometric_weight * NCC."""
+    k = cfg.refine_grid
+    g = np.arange(-k, k + 1) * step
+    dyaw = np.arange(-3, 4) * 0.02 * (step / cfg.refine_shift)
+    dx, dy, dt = (a.ravel() for a in np.meshgrid(g, g, dyaw, indexing="ij"))
+    ys = yaw + dt
+    cen = _rz(np.asarray(yaw))[:2, :2] @ src_c + shift  # rotate about the object's centre
+    c, s = np.cos(ys), np.sin(ys)
+    shifts = np.stack([cen[0] - (c * src_c[0] - s * src_c[1]) + dx, cen[1] - (s * src_c[0] + c * src_c[1]) + dy], 1)
+    # plane-frame model -> live camera for every grid point at once
+    P = model.plane
+    qx = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1] + shifts[:, :1]
+    qy = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1] + shifts[:, 1:]
+    E, o = live.E, live.origin
+    # camera coordinates (x, y, z) of every grid point's model points, (B, N) each (broadcasting, no einsum)
+    px, py, pz = (o[i] + E[i, 0] * qx + E[i, 1] * qy + E[i, 2] * P[None, :, 2] for i in range(3))
+    N = model.plane_normals
+    mx = c[:, None] * N[None, :, 0] - s[:, None] * N[None, :, 1]
+    my = s[:, None] * N[None, :, 0] + c[:, None] * N[None, :, 1]
+    facing = sum((E[i, 0] * mx + E[i, 1] * my + E[i, 2] * N[None, :, 2]) * -pp for i, pp in enumerate((px, py, pz)))
+    K = live.K
+    h, w = live.depth.shape
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = K.fx * px / pz + K.cx
+        v = K.fy * py / pz + K.cy
+        inside = (pz > 0) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    ui = np.where(inside, np.rint(u), 0).astype(np.int64)
+    vi = np.where(inside, np.rint(v), 0).astype(np.int64)
+    z = live.depth[vi, ui]
+    front = inside & np.isfinite(z) & (facing > 0)
+    tol = cfg.consistency + cfg.consistency_z2 * pz**2
+    with np.errstate(invalid="ignore"):
+        dz = pz - z
+        cons = front & (np.abs(dz) < tol)
+        viol = front & (dz < -tol)
+    nf = np.maximum(front.sum(1), 1)
+    gray = np.broadcast_to(model.gray[None], cons.shape)
+    hp = np.broadcast_to(model.highpass[None], cons.shape)
+    photo = 0.5 * (_masked_ncc(gray, live.gray[vi, ui], cons) + _masked_ncc(hp, live.highpass[vi, ui], cons))
+    obj = cons.sum(1) / nf - cfg.violation_weight * viol.sum(1) / nf + cfg.photometric_weight * photo
+    i = int(np.argmax(obj))
+    return float(ys[i]), shifts[i]
