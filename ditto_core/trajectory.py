@@ -98,6 +98,8 @@ class ExtractConfig:
     refine_min_pixels: int = 550
     refine_max_rotation: float = 0.1
     refine_max_translation: float = 0.01
+    # When the object alone is too small to refine, refine on the object and the hand mask (both frames).
+    refine_with_hand: bool = True
     # Extra keyword options of refine_motion_direct (sigmas, iterations, erode, geometric_weight, max_pixels).
     refine_options: Mapping[str, Any] = field(default_factory=dict)
     # Optional point-to-point ICP (open3d) on the masked object clouds after RANSAC.
@@ -163,6 +165,14 @@ def _resolve_method(spec: str, options: Mapping[str, Any]) -> CorrespondenceMeth
     from ditto_core.correspondence import get_method
 
     return get_method(spec, **dict(options))
+
+
+def _core_pixels(mask: np.ndarray, erode: int = 2) -> int:
+    """Pixels of ``mask`` left after an erosion by ``erode`` px (what the direct refinement can use)."""
+    import cv2
+
+    k = np.ones((2 * erode + 1, 2 * erode + 1), np.uint8)
+    return int(np.count_nonzero(cv2.erode(mask.astype(np.uint8), k)))
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -298,7 +308,7 @@ def extract_trajectory(
         timings["fit"] += tt["fit"]
         M = fit.T_b_a
         if cfg.refine and mask_b is not None:
-            M = refined(M, ra, da, mask_a, rb, db, mask_b, seed)
+            M = refined(M, ra, da, mask_a, rb, db, mask_b, seed, fa, fb)
         if cfg.icp_refine:
             mb = pair_masks(fa, fb)[1]
             if mb is not None:
@@ -313,17 +323,22 @@ def extract_trajectory(
 
     def refined(
         M: np.ndarray, ra: np.ndarray, da: np.ndarray, ma: np.ndarray, rb: np.ndarray, db: np.ndarray,
-        mb: np.ndarray, seed: int,
+        mb: np.ndarray, seed: int, fa: int, fb: int,
     ) -> np.ndarray:  # fmt: skip
         """The direct refinement of one step's motion, or M itself when the object is too small or it diverges."""
-        if int(ma.sum()) < cfg.refine_min_pixels:
+        pts, _ = lift_depth(da, K, ma)
+        if _core_pixels(ma) < cfg.refine_min_pixels and cfg.refine_with_hand and can_add_hand(fa, fb):
+            # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
+            ha, hb = recording.mask(MaskKind.HAND, fa), recording.mask(MaskKind.HAND, fb)
+            assert ha is not None and hb is not None
+            ma, mb = ma | ha, mb | hb
+        if _core_pixels(ma) < cfg.refine_min_pixels or len(pts) == 0:
             return M
         t = time.perf_counter()
         ref = refine_motion_direct(_gray(ra), da, ma, _gray(rb), db, mb, K, M, seed=seed, **dict(cfg.refine_options))
         timings["refine"] += time.perf_counter() - t
         if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
             return M
-        pts, _ = lift_depth(da, K, ma)
         dr, dt = motion_change(ref.T_b_a, M, pts.mean(axis=0))
         if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
             return M

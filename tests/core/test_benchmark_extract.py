@@ -61,12 +61,13 @@ def test_default_extraction_meets_targets_on_drawer(episodes: dict[str, Path]) -
 
 @pytest.mark.slow
 def test_default_extraction_succeeds_on_the_sample_demo(episodes: dict[str, Path]) -> None:
-    # the server's sample demo: must not raise; positions within the targets. Rotation about the can's axis
-    # is the known gap (shading on the curved label biases DIS on the three fastest steps, docs/core.md).
+    # the server's sample demo: must not raise. DIS alone lags the can's three fastest steps (0.02-0.06 rad
+    # about its axis, docs/core.md); with the direct refinement (on the can and the hand holding it, since the
+    # can shows too few pixels at 320x240) every step and the chained poses are within the targets
     traj, step, chain = _errors(episodes["coke_tray"])
     assert len(traj.frames) == 11  # type: ignore[attr-defined]
     assert step[:, 1].max() < 0.002 and chain[:, 1].max() < 0.005
-    assert np.median(step[:, 0]) < 0.01 and chain[:, 0].max() < 0.15
+    assert step[:, 0].max() < 0.01 and chain[:, 0].max() < 0.03
 
 
 @pytest.mark.slow

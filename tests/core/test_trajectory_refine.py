@@ -98,3 +98,13 @@ def test_too_few_pixels_return_the_start_unchanged(pair: dict[str, object]) -> N
         pair["K"], start,  # type: ignore[arg-type]
     )  # fmt: skip
     assert np.array_equal(ref.T_b_a, start) and ref.iterations == 0
+
+
+def test_refinement_options_are_validated() -> None:
+    from ditto_core.errors import InvalidConfig
+    from ditto_core.trajectory import ExtractConfig
+
+    for bad in ({"refine_min_pixels": -1}, {"refine_max_rotation": 0.0}, {"refine_max_translation": -0.01}):
+        with pytest.raises(InvalidConfig, match="refine_"):
+            ExtractConfig(**bad)  # type: ignore[arg-type]
+    assert ExtractConfig().to_dict()["refine"] is True
