@@ -2,8 +2,9 @@
 
 The ideal warped trajectory moves the demonstration's object poses with the true relative poses of the
 objects: ``T_ideal_start = T_live_cam_object @ T_demo_cam_object^-1 @ P_demo[0]`` for the start
-(object-anchored) and the same with the secondary object for the end. The errors compare WARPED's
-first and last poses with these, so they measure the warp alone, not the demo's extraction.
+(object-anchored) and, for the end, the same object- and secondary-anchored poses blended with the warp's
+own mixing weight. The errors compare WARPED's first and last poses with these, so they measure the warp
+alone, not the demo's extraction or the mixing.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from ditto_core.documents import TrajDocument, WarpedDocument
+from ditto_core.scenes.spec import ObjectSpec
 
-__all__ = ["WarpJudgement", "judge_warp", "oracle_warp"]
+__all__ = ["WarpJudgement", "judge_warp", "oracle_warp", "yaw_symmetries"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,31 @@ def _err(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
     return d, ang
 
 
+def yaw_symmetries(obj: ObjectSpec, *, step_deg: float = 5.0, tol_m: float = 0.003) -> np.ndarray:
+    """Turns about the body's own z axis (radians, 0 first) that map the object's surface onto itself.
+
+    A cylinder or ball gives every ``step_deg``; a cup of twelve staves every 30 deg; a box 0 and 180 deg
+    (and 90/270 deg when square). A turn counts when every turned surface sample lies within ``tol_m``
+    of the surface. An articulated body has none: its joint fixes which way it moves.
+    """
+    if obj.articulation is not None:
+        return np.zeros(1)
+    pts = obj.surface_points(600, np.random.default_rng(3))
+    keep = [0.0]
+    for deg in np.arange(step_deg, 360.0, step_deg):
+        a = np.radians(deg)
+        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        if float(obj.surface_distance(pts @ R.T).max()) <= tol_m:
+            keep.append(float(a))
+    return np.asarray(keep)
+
+
+def _rot_z(a: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    return T
+
+
 def judge_warp(
     warped: WarpedDocument,
     traj: TrajDocument,
@@ -44,29 +71,52 @@ def judge_warp(
     tol_m: float = 0.02,
     tol_deg: float = 15.0,
 ) -> WarpJudgement:
-    """Errors of the warped start and end poses against the ideal ones (``live``: a LiveScene)."""
+    """Errors of the warped start and end poses against the ideal ones (``live``: a LiveScene).
+
+    The ideal trajectory is what the warp would give with the true demo->live transforms and the warp's
+    own mixing weights (``warped.alpha``): object-anchored at the start, blended towards the secondary
+    anchor at the end exactly as the estimate is. A turn of an object about its own vertical axis that
+    maps its shape onto itself (:func:`yaw_symmetries`: a ball, a can, a twelve-stave cup, a box's half
+    turn) cannot be observed and changes nothing physically, so each anchor's error is the smallest over
+    those turns. Without a secondary object the end pose is judged against the object-anchored ideal.
+    """
     from ditto_core.bench.gt import load_ground_truth
+    from ditto_core.mixing import blend_poses
 
     gt = load_ground_truth(demo_episode)
     spec = live.spec  # type: ignore[attr-defined]
     T_cw = np.linalg.inv(live.T_world_cam)  # type: ignore[attr-defined]
     P = traj.poses()
     W = warped.poses()
-    f0, f1 = traj.frames[0], traj.frames[-1]
-    T_live_obj = T_cw @ spec.manipulated.T_world_body
-    ideal0 = T_live_obj @ np.linalg.inv(gt.T_cam_object[f0]) @ P[0]
-    e0, a0 = _err(W[0], ideal0)
-    e1 = a1 = None
+    f0 = traj.start_frame
+
+    def anchors(body: ObjectSpec, T_demo_cam_body: np.ndarray) -> list[np.ndarray]:
+        # T_live_demo for every unobservable turn of the body about its own z axis
+        T_live = T_cw @ body.T_world_body
+        return [T_live @ _rot_z(a) @ np.linalg.inv(T_demo_cam_body) for a in yaw_symmetries(body)]
+
+    obj_rel = anchors(spec.manipulated, gt.T_cam_object[f0])
+    e0 = min(_err(W[0], T @ P[0])[0] for T in obj_rel)
+    a0 = min(_err(W[0], T @ P[0])[1] for T in obj_rel)
+    alpha_end = float(warped.alpha[-1]) if warped.alpha else 1.0
+    sec_rel: list[np.ndarray] = []
     if spec.secondary is not None and gt.T_cam_secondary is not None and traj.has_secondary:
-        T_live_sec = T_cw @ spec.secondary.T_world_body
-        ideal1 = T_live_sec @ np.linalg.inv(gt.T_cam_secondary[f1]) @ P[-1]
-        e1, a1 = _err(W[-1], ideal1)
+        sec_rel = anchors(spec.secondary, gt.T_cam_secondary[f0])
+    ends = []
+    for To in obj_rel:
+        end_o = (To @ P[-1])[None]
+        if not sec_rel or alpha_end >= 1.0:
+            ends.append(end_o[0])
+            continue
+        for Ts in sec_rel:
+            ends.append(blend_poses(end_o, (Ts @ P[-1])[None], np.array([alpha_end]))[0])
+    errs = [_err(W[-1], E) for E in ends]
+    e1, a1 = min(errs, key=lambda ea: ea[0] / tol_m + ea[1] / tol_deg)
     bad = []
-    # the start is judged by position only: the rotation of a symmetric object (can, ball, ring) about its
-    # axis is ambiguous and irrelevant, and a real rotation error shows up at the end pose
+    # the start is judged by position: its rotation shows up in the end pose
     if e0 > tol_m:
         bad.append(f"start off by {e0 * 100:.1f} cm")
-    if e1 is not None and a1 is not None and (e1 > tol_m * 2.5 or a1 > tol_deg):
+    if e1 > tol_m * 2.5 or a1 > tol_deg:
         bad.append(f"end off by {e1 * 100:.1f} cm / {a1:.0f} deg")
     return WarpJudgement(e0, a0, e1, a1, not bad, "; ".join(bad))
 
