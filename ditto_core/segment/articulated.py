@@ -195,6 +195,10 @@ def split_parts(
     k = np.ones((5, 5), np.uint8)
     mm = cv2.morphologyEx(mm.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool) & obj.mask0 & ~ms
     ms = cv2.morphologyEx(ms.astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~mm
+    # scattered static votes (the table seen through a ring's hole, noise) are no carcass
+    area = float(obj.mask0.sum())
+    if ms.sum() < cfg.min_fraction * area or mm.sum() < cfg.min_fraction * area:
+        return None
     return PartSplit(moving=mm, static=ms, frames=frames)
 
 

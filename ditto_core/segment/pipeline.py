@@ -211,9 +211,11 @@ def segment_recording(
                 sil, zb = render_points(obj.points_at(t), K, cfg.propagate.splat_close)
                 on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm
                 reclaim = color_veto(rgb_t, on_obj, hand_colors, obj.colors)
-                # ... and pixels of the hand mask lying on the rendered surface within a tight tolerance
-                # (a hand-coloured sponge, an arm mask that swallowed a pulled drawer): fingers lie in front
-                reclaim |= on_surface(sil, zb, depth, hm, cfg.reclaim_tolerance)
+                # ... and pixels of the hand mask lying on the rendered surface within a tight tolerance whose
+                # colour the object has too (a hand-coloured sponge, an arm mask that swallowed a pulled drawer);
+                # fingers lie in front of the surface, and skin on a blue mug is not the mug's colour
+                surf = on_surface(sil, zb, depth, hm, cfg.reclaim_tolerance)
+                reclaim |= surf & ~color_veto(rgb_t, surf, obj.colors, hand_colors)
                 om = (om & ~vetoed) | reclaim
                 hm = (hm | vetoed) & ~reclaim
             sm = None
@@ -229,7 +231,9 @@ def segment_recording(
             sm = complete_edges(sm & ~om, depth, hm | om)
         hid = None
         if good is not None and om.sum() < cfg.hidden_fraction * good[2]:
-            hid = hidden_mask(obj, good[0], good[1], t, hm, K, cfg)
+            # between grasp and release the object is in the hand by definition, wherever the hand mask is
+            held = ts.t_start is not None and ts.t_stop is not None and ts.t_start <= t <= ts.t_stop
+            hid = hidden_mask(obj, good[0], good[1], t, hm, K, cfg, held=held, depth=depth)
         if hid is not None:  # hidden in the hand: the last visible mask moved with the object's tracked motion
             om = hid
             hidden.append(t)

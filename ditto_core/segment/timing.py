@@ -130,10 +130,21 @@ def estimate_time_steps(
         if hand_motion is not None:  # the sharper cue: the hand moving relative to the object (flow)
             rel = np.asarray(hand_motion, dtype=np.float64)
             moving = np.nan_to_num(rel, nan=0.0) > cfg.hand_flow
-            # the hand moving relative to the object before the onset is the approach, unless the object
-            # already moves then (a drawer starting slowly: the tracker lags behind it, not the hand)
+            # the hand moving relative to the object before the onset is the approach, unless the hand
+            # already held it still for rest_frames and the object now moves (a drawer starting slowly:
+            # the tracker lags behind it, not the hand)
             v_pre = np.nan_to_num(speed, nan=0.0) if speed is not None else np.zeros(n)
-            before = [j for j in range(1, onset + 1) if moving[j] and v_pre[j] < cfg.speed_threshold]
+            still = np.isfinite(rel) & (rel <= cfg.hand_flow)
+            before, run, held = [], 0, False
+            for j in range(1, onset + 1):
+                if moving[j]:
+                    if not (held and v_pre[j] >= cfg.speed_threshold):
+                        before.append(j)
+                        held = False
+                    run = 0
+                else:
+                    run = run + 1 if still[j] else 0
+                    held = held or run >= cfg.rest_frames
             if before and before[-1] >= onset - 3 * cfg.max_lead:
                 t_start = min(before[-1] + 1, onset)
             step = np.abs(np.diff(np.nan_to_num(x), prepend=0.0)) if speed is None else np.nan_to_num(speed, nan=np.inf)

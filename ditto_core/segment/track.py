@@ -228,20 +228,38 @@ def on_surface(
 
 
 def hidden_mask(
-    tr: Track, t_good: int, points_good: np.ndarray, t: int, hand: np.ndarray, K: Intrinsics, cfg: SegmentConfig
+    tr: Track,
+    t_good: int,
+    points_good: np.ndarray,
+    t: int,
+    hand: np.ndarray,
+    K: Intrinsics,
+    cfg: SegmentConfig,
+    *,
+    held: bool = False,
+    depth: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The last visible object pixels (``points_good`` (N, 3), camera frame of ``t_good``) moved to frame t.
 
     The track's motion from ``t_good`` to ``t`` (carried with the hand while held) moves the points; their
     splat is the mask. None when the hand does not cover at least ``hidden_behind_hand`` of it (then the
-    object is not hidden by the hand but lost or out of view, and an empty mask is the honest answer).
+    object is not hidden by the hand but lost or out of view, and an empty mask is the honest answer),
+    unless ``held`` (frame t lies between grasp and release: the object is in the hand, whatever the
+    hand mask covers). With ``depth`` (H, W) metres of frame t, pixels where the measured surface lies
+    clearly behind the moved object (background seen where the object would be) are left out: the
+    object cannot be there, something in front of it (the fist) can.
     """
     if points_good.shape[0] == 0:
         return None
     M = tr.poses[t] @ np.linalg.inv(tr.poses[t_good])
-    sil, _ = render_points(points_good @ M[:3, :3].T + M[:3, 3], K, cfg.propagate.splat_close)
+    sil, zb = render_points(points_good @ M[:3, :3].T + M[:3, 3], K, cfg.propagate.splat_close)
+    if depth is not None:
+        with np.errstate(invalid="ignore"):
+            tol = cfg.propagate.depth_tolerance + 0.02 * np.nan_to_num(depth) ** 2
+            behind = valid_depth(depth) & (depth > zb + tol)
+        sil = sil & ~behind
     area = float(sil.sum())
-    if area == 0 or float((sil & hand).sum()) < cfg.hidden_behind_hand * area:
+    if area == 0 or (not held and float((sil & hand).sum()) < cfg.hidden_behind_hand * area):
         return None
     return sil
 

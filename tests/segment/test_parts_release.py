@@ -161,3 +161,5 @@ def test_hidden_mask_moves_the_last_visible_pixels_behind_the_hand() -> None:
     assert abs(xs.mean() - 79.5) < 1.5 and abs(ys.mean() - 59.5) < 1.5
     # not behind the hand: no invented mask
     assert hidden_mask(tr, 1, good, 2, np.zeros_like(hand), K, cfg) is None
+    # ... unless the frame lies between grasp and release (the object is in the hand by definition)
+    assert hidden_mask(tr, 1, good, 2, np.zeros_like(hand), K, cfg, held=True) is not None
