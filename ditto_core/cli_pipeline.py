@@ -172,7 +172,11 @@ def _warp(args: argparse.Namespace) -> int:
     demo = load_recording(demo_path)
     live = load_recording(args.live)
     cfg = WarpConfig(
-        method=args.method, detect=args.detect, mixing=args.mixing, method_options=parse_options(args.option)
+        method=args.method,
+        detect=args.detect,
+        mixing=args.mixing,
+        registration=args.registration,
+        method_options=parse_options(args.option),
     )
     with _progress_bar(not args.quiet, "warp") as progress:
         doc = warp_trajectory(traj, demo, live, cfg, live_frame=args.live_frame, progress=progress)
@@ -181,6 +185,7 @@ def _warp(args: argparse.Namespace) -> int:
         f"wrote {args.output}: {len(doc.frames)} poses, method {doc.method}, object inliers "
         f"{int(doc.object_match['inliers'])}"
         + (f", secondary inliers {int(doc.secondary_match['inliers'])}" if doc.secondary_match else "")
+        + (f", transforms from {doc.match_source}" if doc.match_source else "")
         + f", {doc.timings['total']:.2f} s"
     )
     for w in doc.warnings:
@@ -294,6 +299,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--detect", action="store_true", help="re-detect the objects first (CNOS-like crops)")
     p.add_argument("--live-frame", type=int, default=0, help="which live frame to use (default: 0)")
+    p.add_argument(
+        "--registration",
+        choices=("off", "fallback", "always"),
+        default="fallback",
+        help="tabletop registration when the matcher is not convincing (default: fallback; off = matcher only)",
+    )
     p.add_argument("--mixing", choices=MIXING_NAMES, default="gaussian", help="trajectory blending (default: gaussian)")
     p.add_argument("--demo", default=None, metavar="EPISODE_DIR", help="the demo, if not at the TRAJ's path")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -49,6 +49,13 @@ def test_extract_then_warp(dirs: tuple[Path, Path], tmp_path: Path, capsys: pyte
     w = WarpedDocument.model_validate_json(warped_path.read_text())
     assert w.method == "sift" and w.mixing == "normalized" and len(w.T_cam_object) == len(traj.frames)
     assert np.isclose(w.alpha[0], 1.0, atol=1e-3)
+    # the tabletop registration forced on: the transform comes from it, not the matcher
+    args = ["warp", str(traj_path), str(live), "-o", str(warped_path), "--method", "sift", "--registration", "always"]
+    rc = main([*args, "-q"])
+    assert rc == 0 and "transforms from" in capsys.readouterr().out
+    w2 = WarpedDocument.model_validate_json(warped_path.read_text())
+    assert "registration" in w2.match_source.get("object", "")
+    assert np.allclose(w2.T_live_demo_object, w.T_live_demo_object, atol=0.01)  # both close to the same truth
 
 
 def test_extract_bench_reports_medians(dirs: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
