@@ -307,7 +307,10 @@ def extract_trajectory(
         timings["correspondences"] += tt["correspondences"]
         timings["fit"] += tt["fit"]
         M = fit.T_b_a
-        if cfg.refine and mask_b is not None:
+        ratio = fit.num_inliers / max(1, n_corr)
+        weak = fit.num_inliers < cfg.min_inliers or ratio < cfg.min_inlier_ratio
+        if cfg.refine and mask_b is not None and not weak:
+            # weak estimates are re-tracked (subdivided, with the hand) and mostly replaced: not refined
             M = refined(M, ra, da, mask_a, rb, db, mask_b, seed, fa, fb)
         if cfg.icp_refine:
             mb = pair_masks(fa, fb)[1]
@@ -315,8 +318,6 @@ def extract_trajectory(
                 src, _ = lift_depth(da, K, mask_a)
                 dst, _ = lift_depth(db, K, mb)
                 M = refine_icp(src, dst, M, max_distance=cfg.icp_max_distance).T_b_a
-        ratio = fit.num_inliers / max(1, n_corr)
-        weak = fit.num_inliers < cfg.min_inliers or ratio < cfg.min_inlier_ratio
         return M, StepMetrics(
             correspondences=n_corr, inliers=fit.num_inliers, inlier_ratio=ratio, rmse=fit.rmse, weak=weak
         )
