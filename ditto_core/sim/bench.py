@@ -81,11 +81,17 @@ def run_sim_benchmark(
             ep_dir = out / task / f"ep_{k:03d}"
             if oracle:
                 from ditto_core.sim.evaluate import oracle_warp
-                from ditto_core.sim.run import run_on_robot
+                from ditto_core.sim.run import demo_object_view, run_on_robot
 
                 oracle_doc = oracle_warp(demo.traj, demo.episode_dir, live)
                 warped: object | None = oracle_doc
-                doc = run_on_robot(oracle_doc, live, out_dir=ep_dir, config=RunConfig(video=video))
+                doc = run_on_robot(
+                    oracle_doc,
+                    live,
+                    out_dir=ep_dir,
+                    config=RunConfig(video=video),
+                    demo=demo_object_view(demo.recording, demo.traj),
+                )
             else:
                 doc, warped = run_episode(demo.traj, demo.recording, live, ep_dir, config=RunConfig(video=video))
             row: dict[str, Any] = {"task": task, "episode": k, "success": doc.success}

@@ -15,7 +15,7 @@ from ditto_core.documents import PhaseOutcome, RunDocument, RunPhases, TrajDocum
 from ditto_core.errors import DittoError
 from ditto_core.recording import Recording
 from ditto_core.sim.live import LiveScene
-from ditto_core.sim.run import RunConfig, run_on_robot
+from ditto_core.sim.run import RunConfig, demo_object_view, run_on_robot
 
 __all__ = ["run_episode", "DEFAULT_WARP_METHODS"]
 
@@ -73,7 +73,14 @@ def run_episode(
         return doc, None
     t_warp = time.perf_counter() - t0
     (out / "warped.json").write_text(json.dumps(warped.model_dump(mode="json")))
-    doc = run_on_robot(warped, live, out_dir=out, progress=lambda f, s: report(0.2 + 0.8 * f, s), config=config)
+    doc = run_on_robot(
+        warped,
+        live,
+        out_dir=out,
+        progress=lambda f, s: report(0.2 + 0.8 * f, s),
+        config=config,
+        demo=demo_object_view(demo, traj),
+    )
     doc = doc.model_copy(update={"timings": {"warp": t_warp, **doc.timings}, "warnings": [*errors, *doc.warnings]})
     (out / "result.json").write_text(json.dumps(doc.model_dump(mode="json"), indent=1))
     return doc, warped

@@ -6,7 +6,9 @@ the arm's kinematics and the camera's pose in the arm base frame (hand-eye calib
 
 1. object mask: the table plane and the segments standing on it (:mod:`ditto_core.segment.tabletop`);
    the segment under the warped object centre (``T_cam_object[0]``), cut to a ball around it and to
-   the re-detection box when the warp reports one;
+   the re-detection box when the warp reports one; given the demonstration's start frame and object mask
+   (:func:`demo_object_view`), only the points the moved demonstration object supports (a drawer without
+   its carcass, an object without the container it touches);
 2. grasps: antipodal sampler on that object cloud, collision-checked against the whole live cloud,
    ranked by distance to the warped hand position (paper Sec. III-C);
 3. reachability and motion: the first ranked grasp whose pre-grasp, grasp and every waypoint of
@@ -55,7 +57,7 @@ from ditto_core.sim.scene import VIEWER_CAMERA
 from ditto_core.sim.success import TaskMonitor
 from ditto_core.sim.video import write_mp4
 
-__all__ = ["RunConfig", "run_on_robot", "live_object_mask", "kinematics"]
+__all__ = ["RunConfig", "run_on_robot", "live_object_mask", "DemoView", "demo_object_view", "demo_labels", "kinematics"]
 
 Progress = Callable[[float, str], None]
 
@@ -72,6 +74,7 @@ class RunConfig:
     min_inliers_warn: int = 12  # fewer object inliers in the warp: a warning in the RUN document
     max_trajectory_samples: int = 200  # joint path samples kept in the RUN document (for the viewer)
     max_grasp_candidates: int = 20  # ranked grasps kept in the RUN document (plus the chosen one)
+    demo_margin: float = 0.01  # metres: a live point this close to the demo's surface was seen there
 
 
 @functools.lru_cache(maxsize=1)
@@ -116,13 +119,134 @@ def _grow_3d(
     return out
 
 
+@dataclass(frozen=True)
+class DemoView:
+    """The demonstration's start frame as the robot uses it: (H, W) depth in metres, the (H, W) bool
+    object mask, the intrinsics."""
+
+    depth: np.ndarray
+    mask: np.ndarray
+    K: Any
+
+
+def demo_object_view(
+    recording: Any, traj: Any, *, free_margin: float = 0.015, min_motion: float = 0.03
+) -> DemoView | None:
+    """The demonstration's start frame with its object mask, less the pixels that do not move with the object.
+
+    A segmented demo mask can hold more than the object (a drawer segmented together with its carcass):
+    each mask point is moved by the object's motion from the first to the last TRAJ pose and checked
+    against the depth of that last frame; a point that lands in space observed to be free
+    (``free_margin`` metres in front of the observed surface) did not move with the object and leaves the
+    mask. Points hidden in the last frame (behind the hand) stay. Skipped when the motion moves the
+    points less than ``min_motion``. None when the demonstration has no object mask in the start frame.
+    """
+    from ditto_core.recording import MaskKind
+
+    frame = int(traj.start_frame)
+    m = recording.mask(MaskKind.OBJECT, frame)
+    if m is None or not np.any(m):
+        return None
+    K = recording.intrinsics
+    depth = np.asarray(recording.depth(frame), dtype=np.float64)
+    mask = np.asarray(m, dtype=bool) & np.isfinite(depth) & (depth > 0)
+    pts, pix = lift_depth(depth, K, mask)
+    if len(pts) < 30:
+        return None
+    P = traj.poses()
+    moved = _transform(P[-1] @ np.linalg.inv(P[0]), pts)
+    if float(np.median(np.linalg.norm(moved - pts, axis=1))) >= min_motion:
+        free = _in_free_space(
+            moved, np.asarray(recording.depth(int(traj.frames[-1])), dtype=np.float64), K, free_margin
+        )
+        if (~free).sum() >= 30:
+            mask = mask.copy()
+            mask[pix[free, 1], pix[free, 0]] = False
+    return DemoView(depth=depth, mask=mask, K=K)
+
+
+def _project(p: np.ndarray, K: Any, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel columns, rows (int) and an inside-the-image flag of (N, 3) camera-frame points."""
+    z = p[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.round(K.fx * p[:, 0] / z + K.cx)
+        v = np.round(K.fy * p[:, 1] / z + K.cy)
+    inside = (z > 0) & np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < shape[1]) & (v >= 0) & (v < shape[0])
+    return np.where(inside, u, 0).astype(int), np.where(inside, v, 0).astype(int), inside
+
+
+def _in_free_space(p: np.ndarray, depth: np.ndarray, K: Any, margin: float) -> np.ndarray:
+    """(N,) bool: the points lie more than ``margin`` in front of the surface ``depth`` observes."""
+    u, v, inside = _project(p, K, depth.shape)
+    d = depth[v, u]
+    return inside & np.isfinite(d) & (d > 0) & (p[:, 2] < d - margin)
+
+
+def demo_labels(points: np.ndarray, view: DemoView, T_live_demo: np.ndarray, *, margin: float = 0.01) -> np.ndarray:
+    """(N,) int8 for (N, 3) live-camera points: 1 where the demonstration saw the object there (the point moved
+    into the demo frame by ``T_live_demo``^-1 lies on the demo's surface inside its object mask), -1 where it
+    saw something else or free space, 0 where it could not see (hidden behind the observed surface, outside
+    the image, no depth). The object mask is widened by 3 pixels so silhouette pixels are not 'something else'.
+    """
+    from scipy.ndimage import binary_dilation
+
+    q = _transform(np.linalg.inv(np.asarray(T_live_demo, dtype=np.float64)), np.asarray(points, dtype=np.float64))
+    u, v, inside = _project(q, view.K, view.depth.shape)
+    d = view.depth[v, u]
+    seen = inside & np.isfinite(d) & (d > 0)
+    wide = binary_dilation(view.mask, iterations=3)[v, u]
+    on = seen & (np.abs(q[:, 2] - d) <= margin)
+    free = seen & (q[:, 2] < d - margin)
+    out = np.zeros(len(q), dtype=np.int8)
+    out[on & view.mask[v, u]] = 1
+    out[(on | free) & ~wide] = -1
+    return out
+
+
+def _grow_labelled(points: np.ndarray, labels: np.ndarray, link: float) -> np.ndarray:
+    """(N,) bool: the points reached from the label-1 points by ``link``-metre steps over points not labelled -1."""
+    from scipy.spatial import cKDTree
+
+    ok = labels >= 0
+    idx = np.nonzero(ok)[0]
+    tree = cKDTree(points[idx])
+    added = np.zeros(len(idx), dtype=bool)
+    added[labels[idx] == 1] = True
+    front = points[idx[added]]
+    for _ in range(300):
+        if len(front) == 0:
+            break
+        hits = {j for lst in tree.query_ball_point(front, link) for j in lst}
+        new = np.array(sorted(j for j in hits if not added[j]), dtype=np.int64)
+        if len(new) == 0:
+            break
+        added[new] = True
+        front = points[idx[new]]
+    out = np.zeros(len(points), dtype=bool)
+    out[idx[added]] = True
+    return out
+
+
 def live_object_mask(
-    depth: np.ndarray, K: object, warped: WarpedDocument, *, radius: float = 0.15, link: float = 0.01
+    depth: np.ndarray,
+    K: object,
+    warped: WarpedDocument,
+    *,
+    radius: float = 0.15,
+    link: float = 0.01,
+    demo: DemoView | None = None,
+    demo_margin: float = 0.01,
 ) -> np.ndarray:
     """(H, W) bool mask of the manipulated object in the live frame, from the warp and the live depth only.
 
     The tabletop segment under the warped object centre, grown in 3D over points above the table that
     touch it (``link`` metres) within ``radius`` of the centre.
+
+    ``demo``: the demonstration's start frame and object mask (:func:`demo_object_view`). Each mask point is
+    moved into the demo frame by the warp's ``T_live_demo_object`` and labelled by what the demonstration saw
+    there (:func:`demo_labels`); the mask keeps the points connected to demo-object points without crossing
+    points the demonstration saw as something else (a drawer's carcass, the container the object
+    touches), and the points the demonstration could not see (the object's far side) when they connect.
 
     Raises :class:`SegmentationFailed` when nothing stands on the table near the warped object centre.
     """
@@ -143,6 +267,14 @@ def live_object_mask(
         keep &= (pix[:, 0] >= x0 - m) & (pix[:, 0] <= x1 + m) & (pix[:, 1] >= y0 - m) & (pix[:, 1] <= y1 + m)
     mask = np.zeros(depth.shape, dtype=bool)
     mask[pix[keep, 1], pix[keep, 0]] = True
+    if demo is not None and keep.sum() >= 30:
+        kp, kpix = pts[keep], pix[keep]
+        labels = demo_labels(kp, demo, np.asarray(warped.T_live_demo_object), margin=demo_margin)
+        if (labels == 1).sum() >= 30:
+            sel = _grow_labelled(kp, labels, link=0.006)
+            if sel.sum() >= 30:
+                mask = np.zeros(depth.shape, dtype=bool)
+                mask[kpix[sel, 1], kpix[sel, 0]] = True
     if mask.sum() < 30:
         raise SegmentationFailed(
             f"no object found on the table within {radius * 100:.0f} cm of the warped object centre "
@@ -196,8 +328,12 @@ def run_on_robot(
     out_dir: str | Path,
     progress: Progress | None = None,
     config: RunConfig | None = None,
+    demo: DemoView | None = None,
 ) -> RunDocument:
     """Execute ``warped`` in ``scene`` on the simulated Panda; writes ``out_dir/result.json`` and ``run.mp4``.
+
+    ``demo``: the demonstration's start frame and object mask (:func:`demo_object_view`), used to tell the
+    object from what touches it in the live frame (:func:`live_object_mask`).
 
     Returns the RUN document (also when a phase fails: failures are outcomes, not exceptions).
     """
@@ -260,7 +396,7 @@ def run_on_robot(
     depth = rec.depth(0)
     T_bc = scene.T_base_cam
     try:
-        mask = live_object_mask(depth, K, warped, radius=cfg.object_radius)
+        mask = live_object_mask(depth, K, warped, radius=cfg.object_radius, demo=demo, demo_margin=cfg.demo_margin)
         obj_cam, _ = lift_depth(depth, K, mask)
         scene_cam, _ = lift_depth(depth, K, np.isfinite(depth) & (depth < cfg.scene_max_depth))
         obj_b = _transform(T_bc, obj_cam)
