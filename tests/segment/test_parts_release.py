@@ -163,3 +163,8 @@ def test_hidden_mask_moves_the_last_visible_pixels_behind_the_hand() -> None:
     assert hidden_mask(tr, 1, good, 2, np.zeros_like(hand), K, cfg) is None
     # ... unless the frame lies between grasp and release (the object is in the hand by definition)
     assert hidden_mask(tr, 1, good, 2, np.zeros_like(hand), K, cfg, held=True) is not None
+    # where the measured surface lies behind the moved object (the table at 0.9 m), it cannot be there
+    depth = np.full((K.height, K.width), 0.58, np.float32)  # the fist in front of it ...
+    depth[:, 80:] = 0.9  # ... except the right half: background
+    m_d = hidden_mask(tr, 1, good, 2, hand, K, cfg, held=True, depth=depth)
+    assert m_d is not None and m_d.any() and not m_d[:, 80:].any() and m_d[:, 70:80].any()
