@@ -66,6 +66,10 @@ class GraspConfig:
     x_step: float = 0.012  # lateral spacing of grasp centres along the finger width axis (over the object)
     max_x_positions: int = 15  # at most this many lateral positions per orientation
     depths: tuple[float, ...] = (0.008, 0.016, 0.024, 0.034)  # tcp past the first surface point
+    # on a low column (less than low_extent along the approach: a 2 cm ring lying on the table) the tcp also
+    # goes only shallow_depth past the top, so the fingertips (1.15 cm past the tcp) stay off the table
+    shallow_depth: float = 0.004
+    low_extent: float = 0.03
     clearance: float = 0.006  # free space required on each side of the object when open
     min_width: float = 0.004  # thinner is not a grasp (noise)
     min_contact_points: int = 6  # object points between the pads
@@ -78,17 +82,21 @@ class GraspConfig:
     min_quality: float = 0.15  # weaker candidates are dropped
     min_antipodal: float = 0.3  # contacts this far from antipodal (edge and corner pinches) are dropped
     rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
+    part_gap: float = 0.012  # a gap this wide along the closing axis separates two graspable parts
+    preshape_clearance: float = 0.012  # per side: when the wide-open fingers collide, open to width + 2x this
 
 
 @dataclass(frozen=True)
 class Grasp:
     """One grasp: ``T_frame_tcp`` (4, 4) in the frame of the input clouds, fingers' ``width`` (m),
-    ``quality`` in [0, 1], ``depth`` of the tcp past the first surface point (m)."""
+    ``quality`` in [0, 1], ``depth`` of the tcp past the first surface point (m), the ``opening`` of the
+    hand on the approach (m; less than the stroke where the open fingers would hit a neighbouring part)."""
 
     T_frame_tcp: np.ndarray
     width: float
     quality: float
     depth: float
+    opening: float = 0.08  # metres between the pads on the approach (pre-shaped below the full stroke)
 
     @property
     def position(self) -> np.ndarray:
@@ -161,9 +169,9 @@ class FreeSpace:
         return float(self.hidden(points).mean()) if len(points) else 0.0
 
 
-def _finger_samples(T: np.ndarray, g: GripperGeometry, cfg: GraspConfig) -> np.ndarray:
+def _finger_samples(T: np.ndarray, g: GripperGeometry, cfg: GraspConfig, opening: float | None = None) -> np.ndarray:
     """Points (N, 3) filling both open fingers over the straight approach, in the frame of ``T``."""
-    half = g.max_opening / 2
+    half = (g.max_opening if opening is None else opening) / 2
     xs = np.linspace(-g.finger_half_width, g.finger_half_width, 3)
     ys = half + np.array([0.25, 0.75]) * g.finger_thickness
     zs = np.linspace(-g.finger_length, g.tip_beyond_tcp, 6)
@@ -231,7 +239,6 @@ def sample_antipodal_grasps(
     scene = scene[np.linalg.norm(scene - centroid, axis=1) < cfg.scene_radius]
     scene = voxel_downsample(scene, cfg.voxel)
     cos_cone = np.cos(np.deg2rad(cfg.friction_cone_deg))
-    half_open = g.max_opening / 2
     out: list[Grasp] = []
     base_dir = None if reach_origin is None else np.asarray(centroid - reach_origin, dtype=np.float64)
     if base_dir is not None:
@@ -266,77 +273,121 @@ def sample_antipodal_grasps(
             S = Ps[j0:j1] - np.array([cx, 0.0, 0.0])  # scene slab the hand sweeps, x centred
             z_first = float(C[:, 2].min())
             z_last = float(C[:, 2].max())
-            for depth in cfg.depths:
+            depths = cfg.depths if z_last - z_first >= cfg.low_extent else (cfg.shallow_depth, *cfg.depths)
+            for depth in depths:
                 if depth > (z_last - z_first) + g.pad_half_height:
                     continue
                 tz = z_first + depth
                 pad = np.abs(C[:, 2] - tz) < g.pad_half_height
                 if pad.sum() < cfg.min_contact_points:
                     continue
-                ypad = C[pad, 1]
-                cy = 0.5 * (ypad.max() + ypad.min())
-                swept = (C[:, 2] > tz - g.finger_length) & (C[:, 2] < tz + g.tip_beyond_tcp)
-                # the part between the open fingers must fit; object points beyond the fingers are
-                # obstacles like any other (the scene cloud holds them: the finger check rejects)
-                swept &= np.abs(C[:, 1] - cy) < half_open
-                if not swept.any():
-                    continue
-                ys = C[swept, 1] - cy
-                width = float(ys.max() - ys.min())
-                pad_width = float(ypad.max() - ypad.min())
-                if width < cfg.min_width or width > g.max_opening - 2 * cfg.clearance:
-                    continue
-                if pad_width < 0.7 * width:  # the widest part must be between the pads, not above them
-                    continue
-                # antipodality: normals at the two contact patches along -/+ closing axis;
-                # 1 for normals along the closing axis, 0 at the friction cone's border and beyond
-                npad = NC[pad]
-                left = ypad < ypad.min() + 0.004
-                right = ypad > ypad.max() - 0.004
-                al = float(np.mean(np.clip((-npad[left, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if left.any() else 0.0
-                ar = float(np.mean(np.clip((npad[right, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if right.any() else 0.0
-                antipodal = max(al, ar) * 0.6 + min(al, ar) * 0.4
-                if antipodal < cfg.min_antipodal:
-                    continue
-                # collisions of the open fingers and the palm along the approach corridor
-                qy = np.abs(S[:, 1] - cy)
-                qz = S[:, 2] - tz
-                zlo = -g.finger_length - cfg.pregrasp_distance
-                fingers = (
-                    (np.abs(S[:, 0]) < g.finger_half_width + m)
-                    & (qz > zlo)
-                    & (qz < g.tip_beyond_tcp + m)
-                    & (qy > half_open - m)
-                    & (qy < half_open + g.finger_thickness + m)
-                )
-                if fingers.any():
-                    continue
-                palm = (
-                    (qy < g.palm_half_y + m)
-                    & (qz < -g.finger_length + m)
-                    & (qz > -g.finger_length - g.palm_depth - cfg.pregrasp_distance)
-                )
-                if palm.any():
-                    continue
-                # quality: antipodal contacts, a vertical approach, the grasp axis near the centroid
-                offset = float(np.hypot(cx, cy))
-                verticality = float(-R[2, 2])  # 1 for straight down
-                quality = (
-                    0.35 * antipodal
-                    + 0.35 * max(verticality, 0.0) ** 2
-                    + 0.2 * np.exp(-offset / 0.02)
-                    + 0.1 * min(depth / 0.024, 1.0)
-                )
-                if quality < cfg.min_quality:
-                    continue
-                T = np.eye(4)
-                T[:3, :3] = R
-                T[:3, 3] = centroid + R @ np.array([cx, cy, tz])
-                if free_space is not None and free_space.hidden_fraction(_finger_samples(T, g, cfg)) > 0.0:
-                    continue
-                out.append(Grasp(T, width, float(quality), float(depth)))
+                ypad_all = C[pad, 1]
+                ys_sorted = np.sort(ypad_all)
+                cuts = np.nonzero(np.diff(ys_sorted) > cfg.part_gap)[0]
+                bounds = np.split(ys_sorted, cuts + 1)  # the separate parts between the pads (a ring's two sides)
+                for part in bounds:
+                    if len(part) < cfg.min_contact_points:
+                        continue
+                    sel = (ypad_all >= part[0]) & (ypad_all <= part[-1])
+                    grasp = _grasp_on_part(C, NC, pad, sel, S, tz, depth, cx, R, centroid, g, cfg, cos_cone, free_space)
+                    if grasp is not None:
+                        out.append(grasp)
     out.sort(key=lambda gr: -gr.quality)
     return out[: cfg.max_grasps]
+
+
+def _grasp_on_part(
+    C: np.ndarray,
+    NC: np.ndarray,
+    pad: np.ndarray,
+    sel: np.ndarray,
+    S: np.ndarray,
+    tz: float,
+    depth: float,
+    cx: float,
+    R: np.ndarray,
+    centroid: np.ndarray,
+    g: GripperGeometry,
+    cfg: GraspConfig,
+    cos_cone: float,
+    free_space: FreeSpace | None,
+) -> Grasp | None:
+    """The grasp centred on one part of the pad column (``sel`` of the pad points), or None: width, antipodality,
+    finger and palm collisions along the approach (pre-shaping the opening when the open fingers hit), quality,
+    free space. Frame: the rotated frame of ``R`` around ``centroid`` (x width, y closing, z approach)."""
+    half_open = g.max_opening / 2
+    m = cfg.collision_margin
+    ypad = C[pad, 1][sel]
+    cy = 0.5 * (ypad.max() + ypad.min())
+    swept = (C[:, 2] > tz - g.finger_length) & (C[:, 2] < tz + g.tip_beyond_tcp)
+    # the part between the open fingers must fit; object points beyond the fingers are
+    # obstacles like any other (the scene cloud holds them: the finger check rejects)
+    swept &= np.abs(C[:, 1] - cy) < half_open
+    if not swept.any():
+        return None
+    ys = C[swept, 1] - cy
+    width = float(ys.max() - ys.min())
+    pad_width = float(ypad.max() - ypad.min())
+    if width < cfg.min_width or width > g.max_opening - 2 * cfg.clearance:
+        return None
+    if pad_width < 0.7 * width:  # the widest part must be between the pads, not above them
+        return None
+    # antipodality: normals at the two contact patches along -/+ closing axis;
+    # 1 for normals along the closing axis, 0 at the friction cone's border and beyond
+    npad = NC[pad][sel]
+    left = ypad < ypad.min() + 0.004
+    right = ypad > ypad.max() - 0.004
+    al = float(np.mean(np.clip((-npad[left, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if left.any() else 0.0
+    ar = float(np.mean(np.clip((npad[right, 1] - cos_cone) / (1 - cos_cone), 0, 1))) if right.any() else 0.0
+    antipodal = max(al, ar) * 0.6 + min(al, ar) * 0.4
+    if antipodal < cfg.min_antipodal:
+        return None
+    # collisions of the open fingers and the palm along the approach corridor
+    qy = np.abs(S[:, 1] - cy)
+    qz = S[:, 2] - tz
+    zlo = -g.finger_length - cfg.pregrasp_distance
+
+    def hits(half: float) -> bool:
+        return bool(
+            (
+                (np.abs(S[:, 0]) < g.finger_half_width + m)
+                & (qz > zlo)
+                & (qz < g.tip_beyond_tcp + m)
+                & (qy > half - m)
+                & (qy < half + g.finger_thickness + m)
+            ).any()
+        )
+
+    opening = g.max_opening
+    if hits(half_open):
+        # pre-shape: open only as far as the part needs (a ring's side, a handle next to a body)
+        opening = min(g.max_opening, width + 2 * cfg.preshape_clearance)
+        if opening >= g.max_opening or hits(opening / 2):
+            return None
+    palm = (
+        (qy < g.palm_half_y + m)
+        & (qz < -g.finger_length + m)
+        & (qz > -g.finger_length - g.palm_depth - cfg.pregrasp_distance)
+    )
+    if palm.any():
+        return None
+    # quality: antipodal contacts, a vertical approach, the grasp axis near the centroid
+    offset = float(np.hypot(cx, cy))
+    verticality = float(-R[2, 2])  # 1 for straight down
+    quality = (
+        0.35 * antipodal
+        + 0.35 * max(verticality, 0.0) ** 2
+        + 0.2 * np.exp(-offset / 0.02)
+        + 0.1 * min(depth / 0.024, 1.0)
+    )
+    if quality < cfg.min_quality:
+        return None
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = centroid + R @ np.array([cx, cy, tz])
+    if free_space is not None and free_space.hidden_fraction(_finger_samples(T, g, cfg, opening)) > 0.0:
+        return None
+    return Grasp(T, width, float(quality), float(depth), float(opening))
 
 
 def rank_grasps(

@@ -147,6 +147,16 @@ class PlanConfig:
     good_margin: float = 0.15  # radians of joint-limit margin along the whole path that ends the search
     lift_height: float = 0.03  # metres: a pick-up rises straight this high before the path moves sideways
     palm_clearance: float = 0.003  # metres: obstacle points this close to the palm along the path reject it
+    # release early: when the palm would meet an obstacle only at the end of a straight descent onto the goal
+    # (a ring lowered down a peg taller than the fingers), the hand lets go above the goal and the object
+    # drops the rest of the way, at most this far, within drop_lateral metres / drop_angle rad of the goal
+    max_drop: float = 0.1
+    # set-down along the table normal: a path that ends moving sideways while within this height of its final
+    # pose (the sparse demo waypoints cut the corner over a peg or a container's rim) is replaced from there by
+    # a move at that height to above the goal and a straight descent (0 switches it off)
+    set_down_height: float = 0.1
+    drop_lateral: float = 0.008
+    drop_angle: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -170,6 +180,8 @@ class MotionPlan:
     tried: int
     rejections: dict[str, int]
     joint_margin: float = float("nan")  # radians: the smallest distance to a joint limit along the whole plan
+    grasp_opening: float = 0.08  # metres between the pads on the approach and at the release
+    drop_height: float = 0.0  # metres the object falls from an early release above its goal (0: none)
 
 
 def _posture_seeds(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> list[np.ndarray]:
@@ -210,6 +222,56 @@ def _lift_off(dense: np.ndarray, cfg: PlanConfig) -> np.ndarray:
     head = interpolate_poses(np.stack([dense[0], up]), max_step=cfg.max_step, max_angle=cfg.max_angle)
     bridge = interpolate_poses(np.stack([up, dense[k]]), max_step=cfg.max_step, max_angle=cfg.max_angle)
     return np.concatenate([head, bridge[1:], dense[k + 1 :]])
+
+
+def _set_down(T_bo: np.ndarray, cfg: PlanConfig) -> np.ndarray:
+    """(T, 4, 4) object poses -> the same path ending in a straight descent onto the last pose: from the last
+    waypoint ``k`` at least ``set_down_height`` above the goal, the object moves level to above the goal
+    (turning to the goal's orientation) and descends in 1 cm steps. Unchanged when the path never rises that
+    high over its end or already ends vertically (within ``drop_lateral``)."""
+    H = cfg.set_down_height
+    if H <= 0 or len(T_bo) < 3:
+        return T_bo
+    h = T_bo[:, 2, 3] - T_bo[-1, 2, 3]
+    high = np.nonzero(h >= H)[0]
+    if len(high) == 0:
+        return T_bo
+    k = int(high[-1])
+    if k == len(T_bo) - 1 or float(np.linalg.norm(T_bo[k, :2, 3] - T_bo[-1, :2, 3])) <= cfg.drop_lateral:
+        return T_bo
+    steps = max(2, int(np.ceil(h[k] / 0.01)) + 1)
+    down = np.repeat(T_bo[-1][None], steps, axis=0)
+    down[:, 2, 3] = np.linspace(T_bo[k, 2, 3], T_bo[-1, 2, 3], steps)
+    return np.concatenate([T_bo[: k + 1], down])
+
+
+def _early_release(ee: np.ndarray, T_bo: np.ndarray, palm_hits: object, cfg: PlanConfig) -> int | None:
+    """The last waypoint index ``j`` whose path prefix keeps the palm clear, when releasing there drops the object
+    onto its goal: straight down (within ``drop_lateral`` / ``drop_angle`` of the last pose), at most
+    ``max_drop``, and the path after ``j`` only descends. None when no such release exists."""
+    n = len(ee)
+
+    def clear(j: int) -> bool:
+        return not palm_hits(_lift_off(interpolate_poses(ee[: j + 1], max_step=0.025, max_angle=0.1), cfg))  # type: ignore[operator]
+
+    if n < 3 or not clear(1):
+        return None
+    lo, hi = 1, n - 1  # clear(lo) holds, clear(hi) does not (the whole path hits)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if clear(mid):
+            lo = mid
+        else:
+            hi = mid
+    end = T_bo[-1]
+    p = T_bo[lo]
+    lateral = float(np.linalg.norm(p[:2, 3] - end[:2, 3]))
+    height = float(p[2, 3] - end[2, 3])
+    c = np.clip((np.trace(p[:3, :3].T @ end[:3, :3]) - 1) / 2, -1.0, 1.0)
+    descending = bool(np.all(np.diff(T_bo[lo:, 2, 3]) <= 1e-3))
+    if lateral <= cfg.drop_lateral and 0.0 < height <= cfg.max_drop and np.arccos(c) <= cfg.drop_angle and descending:
+        return lo
+    return None
 
 
 class _PalmCheck:
@@ -263,6 +325,7 @@ def plan_motion(
     grasps_T_base_ee: list[np.ndarray],
     *,
     grasp_widths: list[float] | None = None,
+    grasp_openings: list[float] | None = None,
     T_base_object: np.ndarray,
     q_start: np.ndarray,
     q_via: np.ndarray | None = None,
@@ -292,7 +355,7 @@ def plan_motion(
 
     cfg = config or PlanConfig()
     ikc = ik_config if isinstance(ik_config, IKConfig) else IKConfig()
-    T_bo = np.asarray(T_base_object, dtype=np.float64).reshape(-1, 4, 4)
+    T_bo = _set_down(np.asarray(T_base_object, dtype=np.float64).reshape(-1, 4, 4), cfg)
     q_start = np.asarray(q_start, dtype=np.float64)
     via = np.zeros((0, 7)) if q_via is None else np.asarray(q_via, dtype=np.float64).reshape(-1, 7)
     q_seed = via[-1] if len(via) else q_start
@@ -305,7 +368,7 @@ def plan_motion(
     palm_hits = _PalmCheck(obstacles, cfg.palm_clearance) if obstacles is not None and len(obstacles) else None
     tried = 0
 
-    def candidate(Tg: np.ndarray, seed: np.ndarray) -> tuple[float, tuple[np.ndarray, ...]]:
+    def candidate(Tg: np.ndarray, seed: np.ndarray, T_bo: np.ndarray) -> tuple[float, tuple[np.ndarray, ...]]:
         T_pre = offset_along_approach(Tg, cfg.pregrasp_distance)
         pre = solve_ik(kin, T_pre, q_seed=seed, config=quick, posture=seed)  # type: ignore[arg-type]
         T_obj_ee = np.linalg.inv(T_bo[0]) @ Tg
@@ -338,8 +401,16 @@ def plan_motion(
             # checked every 2.5 cm / 0.1 rad: the palm samples' query radius covers the gaps in between
             path0 = _lift_off(interpolate_poses(ee0, max_step=0.025, max_angle=0.1), cfg)
             if palm_hits(path0):
-                rejections["palm collides along the path"] = rejections.get("palm collides along the path", 0) + 1
-                continue
+                j = _early_release(ee0, T_bo, palm_hits, cfg)
+                if j is None:
+                    rejections["palm collides along the path"] = rejections.get("palm collides along the path", 0) + 1
+                    continue
+                T_bo_g = T_bo[: j + 1]
+                drop = float(T_bo[j, 2, 3] - T_bo[-1, 2, 3])
+            else:
+                T_bo_g, drop = T_bo, 0.0
+        else:
+            T_bo_g, drop = T_bo, 0.0
         # the hand is symmetric under a half turn about its approach axis, and the arm has one redundant
         # degree of freedom (the elbow's self-motion): every grasp is tried in both hand orientations and
         # from several postures, and the variant whose whole path keeps the largest joint-limit margin wins
@@ -347,7 +418,7 @@ def plan_motion(
         for Tg in (np.asarray(Tg0), np.asarray(Tg0) @ _rot_z_pi()):
             for seed in seeds:
                 try:
-                    margin, parts = candidate(Tg, seed)
+                    margin, parts = candidate(Tg, seed, T_bo_g)
                 except IKFailed as exc:
                     key = (
                         "unreachable pre-grasp"
@@ -375,7 +446,9 @@ def plan_motion(
         return MotionPlan(
             grasp_T_base_ee=Tg,
             grasp_width=float(grasp_widths[idx]) if grasp_widths is not None else float("nan"),
+            grasp_opening=float(grasp_openings[idx]) if grasp_openings is not None else 0.08,
             T_object_ee=np.linalg.inv(T_bo[0]) @ Tg,
+            drop_height=drop,
             ee_path=dense_follow,
             approach=approach,
             follow=follow,

@@ -196,6 +196,8 @@ def execute_plan(
     """
     cfg = config or ExecConfig()
     sim = _Sim(model, data, frame_cb, cfg.video_fps)
+    # the hand opens only as far as the grasp was planned with (pre-shaped next to another part of the object)
+    open_q = float(min(FINGER_OPEN, plan.grasp_opening / 2))
     res = ExecutionResult()
     t_wall = time.perf_counter()
 
@@ -204,7 +206,7 @@ def execute_plan(
             progress(f, s)
 
     report(0.0, "approach")
-    if not sim.follow(plan.approach, FINGER_OPEN, stop_error=cfg.max_tracking_error):
+    if not sim.follow(plan.approach, open_q, stop_error=cfg.max_tracking_error):
         hit = ", ".join(_robot_contacts(model, data)) or "no contact found"
         res.motion_reason = f"blocked during the approach (tracking error {sim.max_err:.2f} rad): {hit}"
         res.grasp_reason = "not attempted"
@@ -220,7 +222,7 @@ def execute_plan(
             "" if touching else " without both fingers touching the object"
         )
         res.motion_reason = "not attempted"
-        sim.hold(cfg.open_time, FINGER_OPEN)
+        sim.hold(cfg.open_time, open_q)
         return _finish(res, sim, t_wall)
     res.grasp_ok = True
     report(0.45, "follow")
@@ -231,12 +233,12 @@ def execute_plan(
     held = _hand_touches(model, data, object_bodies)
     follow_err = sim.max_err
     report(0.8, "release")
-    sim.hold(cfg.open_time, FINGER_OPEN)
+    sim.hold(cfg.open_time, open_q)
     sim.set_stiffness(1.0)
     report(0.85, "retreat")
     if tracked:
-        sim.follow(plan.retreat, FINGER_OPEN)
-    sim.hold(cfg.settle_time, FINGER_OPEN)
+        sim.follow(plan.retreat, open_q)
+    sim.hold(cfg.settle_time, open_q)
     if not tracked:
         res.motion_reason = (
             f"the arm could not track the trajectory (error {follow_err:.2f} rad), blocked: {hit or 'no contact'}"

@@ -376,6 +376,7 @@ def run_on_robot(
                 "T_base_ee": as_nested(plan.grasp_T_base_ee),
                 "T_cam_ee": as_nested(T_cb @ plan.grasp_T_base_ee),
                 "width": plan.grasp_width,
+                "opening": plan.grasp_opening,
                 "rank": float(plan.grasp_index),
             },
             video=video,
@@ -425,6 +426,7 @@ def run_on_robot(
             kinematics(),
             [g.T_frame_tcp for g in ranked],
             grasp_widths=[g.width for g in ranked],
+            grasp_openings=[g.opening for g in ranked],
             T_base_object=T_bo,
             q_start=scene.sim.q_start,
             q_via=np.stack([Q_UNFOLD, Q_HOME]),
@@ -442,6 +444,10 @@ def run_on_robot(
         metrics["grasp_hand_distance_m"] = float(np.linalg.norm(plan.grasp_T_base_ee[:3, 3] - hand_b))
     metrics["trajectory_waypoints"] = float(len(plan.ee_path))
     metrics["joint_limit_margin_rad"] = plan.joint_margin
+    metrics["grasp_opening_m"] = plan.grasp_opening
+    if plan.drop_height > 0:
+        metrics["release_drop_m"] = plan.drop_height
+        warnings.append(f"released {plan.drop_height * 100:.1f} cm above the goal: the palm would hit the scene lower")
 
     # 4. execution
     report(0.2, "simulating")

@@ -1,5 +1,7 @@
 """Antipodal grasps on single-view clouds: found where they exist, typed errors where they cannot."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -71,3 +73,36 @@ def test_contact_graspnet_needs_weights(monkeypatch: pytest.MonkeyPatch, tmp_pat
         ContactGraspNet()
     with pytest.raises(MissingWeights, match="do not exist"):
         ContactGraspNet(tmp_path / "nope.pt")
+
+
+def _ring_cloud(R: float, r: float, rng: np.random.Generator, n: int = 30000) -> np.ndarray:
+    """A torus lying on z = 0 (a Hanoi ring: tube radius ``r`` around a circle of radius ``R``), the half of
+    its surface facing up (what a camera above sees)."""
+    t = rng.uniform(0, 2 * np.pi, n)
+    a = rng.uniform(-np.pi / 2, np.pi / 2, n)  # around the tube, upper half (normals with z >= 0)
+    rad = R + r * np.sin(a)
+    return np.c_[rad * np.cos(t), rad * np.sin(t), r + r * np.cos(a)]
+
+
+def test_ring_wider_than_the_stroke_is_grasped_across_its_tube_with_a_preshaped_opening() -> None:
+    """An 8.8 cm ring: the wide-open fingers would hit its far side, so the hand opens only as far as the
+    2 cm tube needs and closes across one side of the ring (not across the hole)."""
+    rng = np.random.default_rng(4)
+    obj = _ring_cloud(0.034, 0.01, rng)
+    scene = np.concatenate([obj, _table(rng)])
+    grasps = sample_antipodal_grasps(obj, scene, viewpoint=np.array([0.0, -0.3, 0.8]), config=CFG)
+    assert grasps
+    best = grasps[0]
+    assert abs(best.width - 0.02) < 0.006  # across the tube
+    assert best.opening < 0.06  # pre-shaped: the open fingers would reach the far side at 8 cm
+    radial = float(np.hypot(best.position[0], best.position[1]))
+    assert abs(radial - 0.034) < 0.008  # centred on the tube, not on the hole
+    assert best.position[2] > 0.013  # the fingertips (1.15 cm past the tcp) stay off the table
+    # without pre-shaping no grasp exists
+    with pytest.raises(NoReachableGrasp):
+        rank_grasps(
+            sample_antipodal_grasps(
+                obj, scene, viewpoint=np.array([0.0, -0.3, 0.8]), config=replace(CFG, preshape_clearance=1.0)
+            ),
+            hand_position=None,
+        )
