@@ -83,6 +83,9 @@ class GraspConfig:
     min_antipodal: float = 0.3  # contacts this far from antipodal (edge and corner pinches) are dropped
     rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
     part_gap: float = 0.012  # a gap this wide along the closing axis separates two graspable parts
+    # grasps on one part of a column: "fallback" (only when the object offers no grasp across a whole column,
+    # e.g. a ring wider than the stroke), "always" or "never"
+    split_parts: str = "fallback"
     preshape_clearance: float = 0.012  # per side: when the wide-open fingers collide, open to width + 2x this
 
 
@@ -227,6 +230,18 @@ def sample_antipodal_grasps(
         grasps sorted by quality, best first (possibly empty; :func:`rank_grasps` raises on empty).
     """
     cfg = config or GraspConfig()
+    if cfg.split_parts == "fallback":
+        kw = dict(
+            viewpoint=viewpoint,
+            gripper=gripper,
+            object_normals=object_normals,
+            free_space=free_space,
+            reach_origin=reach_origin,
+        )
+        whole = sample_antipodal_grasps(object_points, scene_points, config=replace(cfg, split_parts="never"), **kw)  # type: ignore[arg-type]
+        if whole:
+            return whole
+        return sample_antipodal_grasps(object_points, scene_points, config=replace(cfg, split_parts="always"), **kw)  # type: ignore[arg-type]
     g = gripper or GripperGeometry()
     obj = voxel_downsample(object_points, cfg.voxel * 0.75)
     if len(obj) < cfg.min_contact_points:
@@ -281,11 +296,19 @@ def sample_antipodal_grasps(
                 pad = np.abs(C[:, 2] - tz) < g.pad_half_height
                 if pad.sum() < cfg.min_contact_points:
                     continue
+                # the whole column between the pads first; when that is no grasp (too wide, the open fingers
+                # hit), each part separated by a gap along the closing axis (a ring's two sides)
+                all_pad = np.ones(int(pad.sum()), dtype=bool)
+                grasp = _grasp_on_part(C, NC, pad, all_pad, S, tz, depth, cx, R, centroid, g, cfg, cos_cone, free_space)
+                if grasp is not None:
+                    out.append(grasp)
+                    continue
                 ypad_all = C[pad, 1]
                 ys_sorted = np.sort(ypad_all)
                 cuts = np.nonzero(np.diff(ys_sorted) > cfg.part_gap)[0]
-                bounds = np.split(ys_sorted, cuts + 1)  # the separate parts between the pads (a ring's two sides)
-                for part in bounds:
+                if len(cuts) == 0 or cfg.split_parts == "never":
+                    continue
+                for part in np.split(ys_sorted, cuts + 1):
                     if len(part) < cfg.min_contact_points:
                         continue
                     sel = (ypad_all >= part[0]) & (ypad_all <= part[-1])
