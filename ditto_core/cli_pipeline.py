@@ -305,7 +305,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="fallback",
         help="tabletop registration when the matcher is not convincing (default: fallback; off = matcher only)",
     )
-    p.add_argument("--mixing", choices=MIXING_NAMES, default="gaussian", help="trajectory blending (default: gaussian)")
+    p.add_argument(
+        "--mixing",
+        choices=MIXING_NAMES,
+        default="normalized",
+        help="trajectory blending: normalized (official code, default) or gaussian (the paper's text)",
+    )
     p.add_argument("--demo", default=None, metavar="EPISODE_DIR", help="the demo, if not at the TRAJ's path")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_warp)

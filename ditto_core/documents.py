@@ -138,7 +138,9 @@ class WarpedDocument(BaseModel):
     T_live_demo_object: Matrix4
     T_live_demo_secondary: Matrix4 | None = None
     alpha: list[float]
-    mixing: str = Field(description="'gaussian' (paper) or 'normalized' (official code)")
+    mixing: str = Field(
+        description="'normalized' (official code, default) or 'gaussian' (paper); 'none' without a secondary object"
+    )
     hand_cam: Vec3 | None = Field(default=None, description="warped hand position, live camera frame, metres")
     method: str
     detect: bool = False

@@ -48,8 +48,11 @@ class WarpConfig:
     # Re-detect the object first and match on crops (the paper's "Detection" column, CNOS-like).
     detect: bool = False
     method_options: Mapping[str, Any] = field(default_factory=dict)
-    # "gaussian" (paper: alpha(t) = G(t | 0, sigma (T-1)), alpha(0) = 1) or "normalized" (official code).
-    mixing: str = "gaussian"
+    # "normalized" (the official code, default) or "gaussian" (the paper's text: alpha(t) = G(t | 0, sigma (T-1)),
+    # alpha(0) = 1). The Gaussian ends at alpha = e^-2 = 0.135, so 13.5 % of the distance between the object's live
+    # start and the container stays in the last pose: with the true demo->live transforms the warped end pose was
+    # 20-42 mm off on the benchmark (docs/benchmark.md) against 0.9-1.5 mm with "normalized".
+    mixing: str = "normalized"
     sigma: float = 0.5
     scale: float = 5.0
     # RANSAC inlier threshold (metres) and most hypotheses; a global matcher has more outliers than flow.

@@ -61,8 +61,9 @@ class EvalConfig:
     pairs_per_demo: int = 10
     # At most this many live demos per demonstration in Tables I(b)/II (None: all other demos of the task).
     max_live_per_demo: int | None = None
-    # Mixing of the object- and secondary-anchored warps (ditto_core.mixing): "gaussian" (paper) or "normalized".
-    mixing: str = "gaussian"
+    # Mixing of the object- and secondary-anchored warps (ditto_core.mixing):
+    # "normalized" (official code, the warp's default) or "gaussian" (paper).
+    mixing: str = "normalized"
     ransac_threshold: float = 0.005
     ransac_iterations: int = 1000
     use_gt_masks: bool = True

@@ -131,7 +131,9 @@ def oracle_warp(traj: TrajDocument, demo_episode: str | Path, live: object) -> W
     from ditto_core.bench.gt import load_ground_truth
     from ditto_core.documents import IntrinsicsDoc, as_nested
     from ditto_core.mixing import blend_poses, mixing_weights
+    from ditto_core.warp import WarpConfig
 
+    mixing = WarpConfig().mixing  # the same blending as the estimated warp
     gt = load_ground_truth(demo_episode)
     spec = live.spec  # type: ignore[attr-defined]
     T_cw = np.linalg.inv(live.T_world_cam)  # type: ignore[attr-defined]
@@ -144,7 +146,7 @@ def oracle_warp(traj: TrajDocument, demo_episode: str | Path, live: object) -> W
     if traj.has_secondary and spec.secondary is not None and gt.T_cam_secondary is not None:
         T_ls = T_cw @ spec.secondary.T_world_body @ np.linalg.inv(gt.T_cam_secondary[f0])
         anchored_s = np.einsum("ij,tjk->tik", T_ls, P)
-        alpha = mixing_weights(len(P), "gaussian")
+        alpha = mixing_weights(len(P), mixing)
         final = blend_poses(anchored_o, anchored_s, alpha)
     hand = None
     if traj.hand_in_object is not None:
@@ -161,7 +163,7 @@ def oracle_warp(traj: TrajDocument, demo_episode: str | Path, live: object) -> W
         T_live_demo_object=as_nested(T_lo),
         T_live_demo_secondary=None if T_ls is None else as_nested(T_ls),
         alpha=[float(a) for a in alpha],
-        mixing="gaussian" if anchored_s is not None else "none",
+        mixing=mixing if anchored_s is not None else "none",
         hand_cam=hand,
         method="oracle",
         intrinsics=IntrinsicsDoc(**K.to_dict()),

@@ -76,7 +76,7 @@ def test_extraction_matches_ground_truth(seq: SyntheticSequence, traj: TrajDocum
 
 @pytest.mark.slow
 def test_warp_matches_ground_truth(seq: SyntheticSequence, traj: TrajDocument, live: LiveScene) -> None:
-    w = warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift"))
+    w = warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift", mixing="gaussian"))
     assert w.method == "sift" and w.mixing == "gaussian"
     assert live.T_live_demo_secondary is not None
     P = traj.poses()
@@ -94,8 +94,9 @@ def test_warp_matches_ground_truth(seq: SyntheticSequence, traj: TrajDocument, l
     assert np.linalg.norm(h_true - np.asarray(w.hand_cam)) < 0.01
     assert w.object_box_live is not None and w.secondary_match is not None
     assert WarpedDocument.model_validate_json(w.model_dump_json()) == w
-    # the official code's mixing ends fully secondary-anchored
-    w2 = warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift", mixing="normalized"))
+    # the default, the official code's mixing, ends fully secondary-anchored
+    w2 = warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift"))
+    assert w2.mixing == "normalized"
     np.testing.assert_allclose(np.asarray(w2.alpha), normalized_weights(len(P)))
     et, er = _err(w2.poses()[-1], ts[-1], np.zeros(3))
     assert et < 0.01 and er < 0.05

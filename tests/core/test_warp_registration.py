@@ -81,7 +81,8 @@ def test_scores_separate_truth_from_wrong_poses(seq: SyntheticSequence) -> None:
     lv = prepare_view(live.recording.rgb(0), live.recording.depth(0), live.recording.intrinsics, segments=True)
     mask = demo.require_mask(MaskKind.OBJECT, 0)
     good = score_transform(dv, mask, lv, live.T_live_demo_object)
-    assert good is not None and good.accepted and good.fitness > 0.9 and good.violation < 0.05 and good.photometric > 0.5
+    assert good is not None and good.accepted
+    assert good.fitness > 0.9 and good.violation < 0.05 and good.photometric > 0.5
     # 4 cm off on the table: the moved points float in observed free space or miss the object
     off = live.T_live_demo_object.copy()
     off[:3, 3] += 0.04 * lv.E[:, 0]
