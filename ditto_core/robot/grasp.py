@@ -83,6 +83,7 @@ class GraspConfig:
     min_antipodal: float = 0.3  # contacts this far from antipodal (edge and corner pinches) are dropped
     rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
     part_gap: float = 0.012  # a gap this wide along the closing axis separates two graspable parts
+    pad_straddle: float = 0.3  # contact points needed on both sides of the pad centre, this share of its half width
     # grasps on one part of a column: "fallback" (only when the object offers no grasp across a whole column,
     # e.g. a ring wider than the stroke), "always" or "never"
     split_parts: str = "fallback"
@@ -354,6 +355,11 @@ def _grasp_on_part(
     if width < cfg.min_width or width > g.max_opening - 2 * cfg.clearance:
         return None
     if pad_width < 0.7 * width:  # the widest part must be between the pads, not above them
+        return None
+    # the contact must straddle the pads' centre line: a column at the object's edge holds the pads' rim only
+    xpad = C[pad, 0][sel]
+    q = cfg.pad_straddle * g.pad_half_width
+    if not ((xpad < cx - q).any() and (xpad > cx + q).any()):
         return None
     # antipodality: normals at the two contact patches along -/+ closing axis;
     # 1 for normals along the closing axis, 0 at the friction cone's border and beyond

@@ -245,14 +245,17 @@ def _set_down(T_bo: np.ndarray, cfg: PlanConfig) -> np.ndarray:
     return np.concatenate([T_bo[: k + 1], down])
 
 
-def _early_release(ee: np.ndarray, T_bo: np.ndarray, palm_hits: object, cfg: PlanConfig) -> int | None:
-    """The last waypoint index ``j`` whose path prefix keeps the palm clear, when releasing there drops the object
-    onto its goal: straight down (within ``drop_lateral`` / ``drop_angle`` of the last pose), at most
-    ``max_drop``, and the path after ``j`` only descends. None when no such release exists."""
+def _early_release(T_bo: np.ndarray, T_obj_ee: np.ndarray, palm_hits: object, cfg: PlanConfig) -> np.ndarray | None:
+    """The object path (1 cm steps) cut at the last pose that keeps the palm clear, when releasing there drops
+    the object onto its goal: straight down (within ``drop_lateral`` / ``drop_angle`` of the last pose), at
+    most ``max_drop``, and the path after the cut only descends. None when no such release exists."""
+    dense = interpolate_poses(T_bo, max_step=0.01, max_angle=0.05)
+    ee = np.einsum("tij,jk->tik", dense, T_obj_ee)
     n = len(ee)
 
     def clear(j: int) -> bool:
-        return not palm_hits(_lift_off(interpolate_poses(ee[: j + 1], max_step=0.025, max_angle=0.1), cfg))  # type: ignore[operator]
+        path = _lift_off(interpolate_poses(ee[: j + 1], max_step=0.025, max_angle=0.1), cfg)
+        return not palm_hits(path)  # type: ignore[operator]
 
     if n < 3 or not clear(1):
         return None
@@ -263,14 +266,14 @@ def _early_release(ee: np.ndarray, T_bo: np.ndarray, palm_hits: object, cfg: Pla
             lo = mid
         else:
             hi = mid
-    end = T_bo[-1]
-    p = T_bo[lo]
+    end = dense[-1]
+    p = dense[lo]
     lateral = float(np.linalg.norm(p[:2, 3] - end[:2, 3]))
     height = float(p[2, 3] - end[2, 3])
     c = np.clip((np.trace(p[:3, :3].T @ end[:3, :3]) - 1) / 2, -1.0, 1.0)
-    descending = bool(np.all(np.diff(T_bo[lo:, 2, 3]) <= 1e-3))
+    descending = bool(np.all(np.diff(dense[lo:, 2, 3]) <= 1e-3))
     if lateral <= cfg.drop_lateral and 0.0 < height <= cfg.max_drop and np.arccos(c) <= cfg.drop_angle and descending:
-        return lo
+        return dense[: lo + 1]
     return None
 
 
@@ -401,12 +404,12 @@ def plan_motion(
             # checked every 2.5 cm / 0.1 rad: the palm samples' query radius covers the gaps in between
             path0 = _lift_off(interpolate_poses(ee0, max_step=0.025, max_angle=0.1), cfg)
             if palm_hits(path0):
-                j = _early_release(ee0, T_bo, palm_hits, cfg)
-                if j is None:
+                cut = _early_release(T_bo, T_obj_ee0, palm_hits, cfg)
+                if cut is None:
                     rejections["palm collides along the path"] = rejections.get("palm collides along the path", 0) + 1
                     continue
-                T_bo_g = T_bo[: j + 1]
-                drop = float(T_bo[j, 2, 3] - T_bo[-1, 2, 3])
+                T_bo_g = cut
+                drop = float(cut[-1, 2, 3] - T_bo[-1, 2, 3])
             else:
                 T_bo_g, drop = T_bo, 0.0
         else:

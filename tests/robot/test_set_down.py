@@ -38,16 +38,19 @@ def test_early_release_above_a_peg_taller_than_the_fingers() -> None:
     T_obj_ee = np.eye(4)
     T_obj_ee[:3, :3] = down
     T_obj_ee[:3, 3] = [0.0, 0.034, 0.0]
-    ee = np.einsum("tij,jk->tik", obj, T_obj_ee)
     cfg = PlanConfig()
-    j = _early_release(ee, obj, palm, cfg)
-    assert j is not None
-    z_tcp = ee[j, 2, 3]
-    assert 0.14 - 0.045 < z_tcp < 0.14 - 0.045 + 0.03  # the lowest pose with the palm still above the peg
-    assert 0 < obj[j, 2, 3] - obj[-1, 2, 3] <= cfg.max_drop
+    cut = _early_release(obj, T_obj_ee, palm, cfg)
+    assert cut is not None
+    z_tcp = (cut[-1] @ T_obj_ee)[2, 3]
+    assert 0.14 - 0.045 < z_tcp < 0.14 - 0.045 + 0.02  # the lowest pose with the palm still above the peg
+    assert 0 < cut[-1, 2, 3] - obj[-1, 2, 3] <= cfg.max_drop
+    np.testing.assert_allclose(cut[-1, :2, 3], obj[-1, :2, 3], atol=1e-9)
+    # also from sparse waypoints (one 20 cm segment down onto the goal): the cut lies inside the segment
+    sparse = _poses([(0.3, 0.0, 0.25), (0.0, 0.0, 0.25), (0.0, 0.0, 0.02)])
+    cut2 = _early_release(sparse, T_obj_ee, palm, cfg)
+    assert cut2 is not None and abs(cut2[-1, 2, 3] - cut[-1, 2, 3]) < 0.015
     # a drop longer than allowed, or a release off to the side of the goal, is refused
-    assert _early_release(ee, obj, palm, PlanConfig(max_drop=0.03)) is None
+    assert _early_release(obj, T_obj_ee, palm, PlanConfig(max_drop=0.03)) is None
     side = obj.copy()
     side[2:, 0, 3] = np.linspace(0.05, 0.0, len(side) - 2)  # still moving sideways while descending
-    ee_side = np.einsum("tij,jk->tik", side, T_obj_ee)
-    assert _early_release(ee_side, side, palm, cfg) is None
+    assert _early_release(side, T_obj_ee, palm, cfg) is None
