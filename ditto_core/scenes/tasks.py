@@ -265,15 +265,27 @@ def _plug_charger(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]
         _yaw(rng.uniform(-0.8, 0.8)),
         mass=0.05,
     )
-    parts = [_box(0.2, 0.035, 0.02, (0, 0, 0.02), (0.92, 0.92, 0.92, 1), "fine")]
+    # the bar is 4 cm tall with a 3.6 x 3.6 cm pocket, 1.7 cm deep, at socket 2 (the goal): the charger's 1.4 cm
+    # prongs go into it and its body rests on the bar's top (a solid bar left the prongs standing on its top)
+    bw = (0.92, 0.92, 0.92, 1)
+    ph, pd = 0.018, 0.017  # pocket half width, depth
+    side = (0.2 - ph) / 2
+    parts = [
+        _box(side, 0.035, 0.02, (-(ph + side), 0, 0.02), bw, "fine"),
+        _box(side, 0.035, 0.02, (ph + side, 0, 0.02), bw, "fine"),
+        _box(ph, (0.035 - ph) / 2, 0.02, (0, (0.035 + ph) / 2, 0.02), bw, "fine"),
+        _box(ph, (0.035 - ph) / 2, 0.02, (0, -(0.035 + ph) / 2, 0.02), bw, "fine"),
+        _box(ph, ph, (0.04 - pd - 0.003) / 2, (0, 0, (0.04 - pd - 0.003) / 2), bw, "fine"),
+    ]
     for i, sx in enumerate((-0.14, -0.07, 0.0, 0.07, 0.14)):
-        parts.append(_box(0.018, 0.018, 0.0015, (sx, 0, 0.0405), (0.2, 0.2, 0.22, 1), "noise", name=f"socket{i}"))
+        z = 0.04 - pd - 0.0015 if sx == 0.0 else 0.0405  # socket 2's dark plate is the pocket's floor
+        parts.append(_box(0.018, 0.018, 0.0015, (sx, 0, z), (0.2, 0.2, 0.22, 1), "noise", name=f"socket{i}"))
     parts.append(_box(0.012, 0.012, 0.004, (0.185, 0, 0.04), (0.85, 0.1, 0.1, 1), "flat", name="switch"))
     bar = ObjectSpec(
         "socket_bar", "secondary", tuple(parts), _v(b[0], b[1], 0.0), _yaw(rng.uniform(-0.3, 0.3)), mass=0.4
     )
-    # the charger ends in socket 2 with its prongs inside, its body resting on the bar's top
-    return [charger, bar], _goal_place(_v(0.0, 0.0, 0.042 + 0.016), tol_pos=0.012, tol_rot=0.25)
+    # the charger ends in socket 2 with its prongs inside the pocket, its body resting on the bar's top
+    return [charger, bar], _goal_place(_v(0.0, 0.0, 0.04 + 0.016), tol_pos=0.012, tol_rot=0.25)
 
 
 def _pour_cup(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
