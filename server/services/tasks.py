@@ -376,8 +376,20 @@ def run_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], progres
             )
         warped = WarpedDocument.model_validate(warp.document)
         state = dict(live.state or {})
+        # The demonstration's start frame and object mask tell the live object from what touches it
+        # (a drawer from its carcass), as in `ditto sim run`; a run still goes without it if the demo is gone.
+        traj_row = s.get(Trajectory, warp.trajectory_id)
+        demo_rec = traj = None
+        if traj_row is not None:
+            from ditto_core.documents import TrajDocument
+
+            traj = TrajDocument.model_validate(traj_row.document)
+            demo_rec = demo_recording(s, traj_row.demo_id, blobs=ctx.blobs)
     render_live_scene = require("ditto_core.sim", "render_live_scene", job="run")
     run_on_robot = require("ditto_core.sim", "run_on_robot", job="run")
+    demo_view = None
+    if demo_rec is not None and traj is not None:
+        demo_view = require("ditto_core.sim.run", "demo_object_view", job="run")(demo_rec, traj)
     res = state.get("resolution") or [live.width, live.height]
     progress(0.0, "building the simulated scene")
     scene = render_live_scene(
@@ -388,7 +400,7 @@ def run_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], progres
     out_dir.mkdir(parents=True)
     video_sha: str | None = None
     try:
-        doc = run_on_robot(warped, scene, out_dir=out_dir, progress=progress.sub(0.05, 0.95))
+        doc = run_on_robot(warped, scene, out_dir=out_dir, progress=progress.sub(0.05, 0.95), demo=demo_view)
         data = doc.model_dump(mode="json") if hasattr(doc, "model_dump") else dict(doc)
         video = data.get("video") or data.get("video_path")
         if video:
