@@ -185,6 +185,25 @@ class ObjectSpec:
         d = np.stack([np.abs(_part_sdf(part, p)) for part in self.parts], axis=0)
         return d.min(axis=0)
 
+    def yaw_symmetries(self, *, step_deg: float = 5.0, tol_m: float = 0.003) -> np.ndarray:
+        """Turns about the body's own z axis (radians, 0 first) that map its surface onto itself.
+
+        A cylinder or ball gives every ``step_deg``; a cup of twelve staves every 30 deg; a box 0 and 180 deg
+        (and 90/270 deg when square). A turn counts when every turned surface sample lies within ``tol_m``
+        of the surface. An articulated body has none: its joint fixes which way it moves. Such turns cannot be
+        observed and change nothing physically, so ground-truth comparisons take the smallest error over them.
+        """
+        if self.articulation is not None:
+            return np.zeros(1)
+        pts = self.surface_points(600, np.random.default_rng(3))
+        keep = [0.0]
+        for deg in np.arange(step_deg, 360.0, step_deg):
+            a = np.radians(deg)
+            R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+            if float(self.surface_distance(pts @ R.T).max()) <= tol_m:
+                keep.append(float(a))
+        return np.asarray(keep)
+
     def local_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounds ``(lo, hi)`` (3,) of the body in its own frame, metres."""
         pts = self.surface_points(400, np.random.default_rng(1))

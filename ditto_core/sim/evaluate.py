@@ -38,22 +38,8 @@ def _err(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
 
 
 def yaw_symmetries(obj: ObjectSpec, *, step_deg: float = 5.0, tol_m: float = 0.003) -> np.ndarray:
-    """Turns about the body's own z axis (radians, 0 first) that map the object's surface onto itself.
-
-    A cylinder or ball gives every ``step_deg``; a cup of twelve staves every 30 deg; a box 0 and 180 deg
-    (and 90/270 deg when square). A turn counts when every turned surface sample lies within ``tol_m``
-    of the surface. An articulated body has none: its joint fixes which way it moves.
-    """
-    if obj.articulation is not None:
-        return np.zeros(1)
-    pts = obj.surface_points(600, np.random.default_rng(3))
-    keep = [0.0]
-    for deg in np.arange(step_deg, 360.0, step_deg):
-        a = np.radians(deg)
-        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-        if float(obj.surface_distance(pts @ R.T).max()) <= tol_m:
-            keep.append(float(a))
-    return np.asarray(keep)
+    """The object's unobservable turns about its own z axis (:meth:`ObjectSpec.yaw_symmetries`)."""
+    return obj.yaw_symmetries(step_deg=step_deg, tol_m=tol_m)
 
 
 def _rot_z(a: float) -> np.ndarray:
