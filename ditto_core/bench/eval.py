@@ -21,6 +21,7 @@ recording's own masks.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -398,6 +399,7 @@ def _rot_z(a: float) -> np.ndarray:
     return T
 
 
+@functools.lru_cache(maxsize=256)
 def _symmetries(episode_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     """Unobservable yaw turns (radians) of the manipulated and the secondary body of an episode's scene
     (``gt/scene.json``); only the identity when the episode has no scene file."""
