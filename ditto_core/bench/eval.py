@@ -38,6 +38,7 @@ from ditto_core.errors import DittoError, InvalidConfig
 from ditto_core.mixing import blend_poses, mixing_weights
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.rigid import fit_rigid_ransac, rotation_angle
+from ditto_core.scenes.spec import ObjectSpec
 from ditto_core.trajectory import ExtractConfig, extract_trajectory, fill_outside, lift_correspondences, sample_frames
 
 __all__ = ["EvalConfig", "evaluate", "evaluate_rows", "merge_results", "DEFAULT_METHODS"]
@@ -379,38 +380,32 @@ def _warp_errors(demo: _Episode, live: _Episode, P_demo: np.ndarray, W: np.ndarr
     # F, the trajectory's object frame, is P_demo[0] at f0; at the start image it is motion(f0 -> s0) @ P_demo[0].
     # A body's turn about its own vertical axis that maps its shape onto itself (a ball, a bowl, a box's half
     # turn) cannot be observed and changes nothing physically: each error is the smallest over those turns.
-    turns_obj, turns_sec = _symmetries(live.path)
+    obj, sec = _bodies(live.path)
     T_lo = gl.T_cam_object[l0]
-    starts = [T_lo @ _rot_z(a) @ np.linalg.inv(T_lo) @ rel_obj @ gd.motion(f0, s0) @ P_demo[0] for a in turns_obj]
+    turns_o = [S @ np.linalg.inv(T_lo) for S in obj.symmetric_poses(T_lo)] if obj is not None else [np.eye(4)]
+    starts = [U @ rel_obj @ gd.motion(f0, s0) @ P_demo[0] for U in turns_o]
     rs, ts = min((_pose_err(W[0], S) for S in starts), key=lambda e: e[1] / 0.01 + e[0] / 0.05)
     if rel_sec is not None and gl.T_cam_secondary is not None:
         T_ls = gl.T_cam_secondary[l0]
-        anchors = [T_ls @ _rot_z(a) @ np.linalg.inv(T_ls) @ rel_sec for a in turns_sec]
+        turns_s = [S @ np.linalg.inv(T_ls) for S in sec.symmetric_poses(T_ls)] if sec is not None else [np.eye(4)]
+        anchors = [U @ rel_sec for U in turns_s]
     else:
-        anchors = [T_lo @ _rot_z(a) @ np.linalg.inv(T_lo) @ rel_obj for a in turns_obj]
+        anchors = [U @ rel_obj for U in turns_o]
     ends = [A @ gd.motion(f0, f1) @ P_demo[0] for A in anchors]
     re, te = min((_pose_err(W[-1], E) for E in ends), key=lambda e: e[1] / 0.01 + e[0] / 0.05)
     return dict(rot_start=rs, trans_start=ts, rot_end=re, trans_end=te, ok=True)
 
 
-def _rot_z(a: float) -> np.ndarray:
-    T = np.eye(4)
-    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    return T
-
-
 @functools.lru_cache(maxsize=256)
-def _symmetries(episode_dir: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Unobservable yaw turns (radians) of the manipulated and the secondary body of an episode's scene
-    (``gt/scene.json``); only the identity when the episode has no scene file."""
+def _bodies(episode_dir: Path) -> tuple[ObjectSpec | None, ObjectSpec | None]:
+    """The manipulated and the secondary body of an episode's scene (``gt/scene.json``), None without one."""
     from ditto_core.scenes import load_scene_file
 
     path = Path(episode_dir) / "gt" / "scene.json"
     if not path.is_file():
-        return np.zeros(1), np.zeros(1)
+        return None, None
     spec = load_scene_file(path)
-    sec = spec.secondary.yaw_symmetries() if spec.secondary is not None else np.zeros(1)
-    return spec.manipulated.yaw_symmetries(), sec
+    return spec.manipulated, spec.secondary
 
 
 def evaluate(

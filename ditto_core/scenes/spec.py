@@ -13,6 +13,7 @@ Articulated objects (drawer, cabinet door) are the *moving* body (role ``manipul
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -193,16 +194,17 @@ class ObjectSpec:
         of the surface. An articulated body has none: its joint fixes which way it moves. Such turns cannot be
         observed and change nothing physically, so ground-truth comparisons take the smallest error over them.
         """
-        if self.articulation is not None:
-            return np.zeros(1)
-        pts = self.surface_points(600, np.random.default_rng(3))
-        keep = [0.0]
-        for deg in np.arange(step_deg, 360.0, step_deg):
-            a = np.radians(deg)
-            R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-            if float(self.surface_distance(pts @ R.T).max()) <= tol_m:
-                keep.append(float(a))
-        return np.asarray(keep)
+        return _yaw_symmetries(self, step_deg, tol_m).copy()
+
+    def symmetric_poses(self, T_frame_body: np.ndarray) -> np.ndarray:
+        """(K, 4, 4) poses indistinguishable from ``T_frame_body`` (4, 4): the body turned about its own z axis by
+        each of :meth:`yaw_symmetries` (the first is ``T_frame_body`` itself)."""
+        turns = self.yaw_symmetries()
+        R = np.zeros((len(turns), 4, 4))
+        R[:, 0, 0] = R[:, 1, 1] = np.cos(turns)
+        R[:, 0, 1], R[:, 1, 0] = -np.sin(turns), np.sin(turns)
+        R[:, 2, 2] = R[:, 3, 3] = 1.0
+        return np.einsum("ij,kjl->kil", np.asarray(T_frame_body, dtype=np.float64), R)
 
     def local_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounds ``(lo, hi)`` (3,) of the body in its own frame, metres."""
@@ -366,6 +368,20 @@ def dump_scene_file(spec: SceneSpec, path: str | Path) -> Path:
 
 # ---------------------------------------------------------------------------------------------
 # primitive geometry: areas, surface sampling, signed distance (part frame: MuJoCo conventions)
+
+
+@functools.lru_cache(maxsize=128)
+def _yaw_symmetries(obj: ObjectSpec, step_deg: float, tol_m: float) -> np.ndarray:
+    if obj.articulation is not None:
+        return np.zeros(1)
+    pts = obj.surface_points(600, np.random.default_rng(3))
+    keep = [0.0]
+    for deg in np.arange(step_deg, 360.0, step_deg):
+        a = np.radians(deg)
+        R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+        if float(obj.surface_distance(pts @ R.T).max()) <= tol_m:
+            keep.append(float(a))
+    return np.asarray(keep)
 
 
 def _part_area(p: PartSpec) -> float:

@@ -17,7 +17,7 @@ import numpy as np
 from ditto_core.documents import TrajDocument, WarpedDocument
 from ditto_core.scenes.spec import ObjectSpec
 
-__all__ = ["WarpJudgement", "judge_warp", "oracle_warp", "yaw_symmetries"]
+__all__ = ["WarpJudgement", "judge_warp", "oracle_warp"]
 
 
 @dataclass(frozen=True)
@@ -37,17 +37,6 @@ def _err(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
     return d, ang
 
 
-def yaw_symmetries(obj: ObjectSpec, *, step_deg: float = 5.0, tol_m: float = 0.003) -> np.ndarray:
-    """The object's unobservable turns about its own z axis (:meth:`ObjectSpec.yaw_symmetries`)."""
-    return obj.yaw_symmetries(step_deg=step_deg, tol_m=tol_m)
-
-
-def _rot_z(a: float) -> np.ndarray:
-    T = np.eye(4)
-    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    return T
-
-
 def judge_warp(
     warped: WarpedDocument,
     traj: TrajDocument,
@@ -62,7 +51,7 @@ def judge_warp(
     The ideal trajectory is what the warp would give with the true demo->live transforms and the warp's
     own mixing weights (``warped.alpha``): object-anchored at the start, blended towards the secondary
     anchor at the end exactly as the estimate is. A turn of an object about its own vertical axis that
-    maps its shape onto itself (:func:`yaw_symmetries`: a ball, a can, a twelve-stave cup, a box's half
+    maps its shape onto itself (``ObjectSpec.yaw_symmetries``: a ball, a can, a twelve-stave cup, a box's half
     turn) cannot be observed and changes nothing physically, so each anchor's error is the smallest over
     those turns. Without a secondary object the end pose is judged against the object-anchored ideal.
     """
@@ -78,8 +67,7 @@ def judge_warp(
 
     def anchors(body: ObjectSpec, T_demo_cam_body: np.ndarray) -> list[np.ndarray]:
         # T_live_demo for every unobservable turn of the body about its own z axis
-        T_live = T_cw @ body.T_world_body
-        return [T_live @ _rot_z(a) @ np.linalg.inv(T_demo_cam_body) for a in yaw_symmetries(body)]
+        return [P @ np.linalg.inv(T_demo_cam_body) for P in body.symmetric_poses(T_cw @ body.T_world_body)]
 
     obj_rel = anchors(spec.manipulated, gt.T_cam_object[f0])
     e0 = min(_err(W[0], T @ P[0])[0] for T in obj_rel)
