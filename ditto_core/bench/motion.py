@@ -214,9 +214,24 @@ def _keys(spec: SceneSpec, T0: np.ndarray, rng: np.random.Generator) -> tuple[li
         K1 = _T(T0[:3, :3], T0[:3, 3] + up * lift)
         return [T0, K1, drop], _fractions(rng, [0.35, 0.65])
     hover = rng.uniform(0.03, 0.06) if task != "plug_charger" else rng.uniform(0.04, 0.06)
-    K1 = _T(T0[:3, :3], T0[:3, 3] + up * lift)
-    K2 = _T(G[:3, :3], G[:3, 3] + up * hover)
+    # a hand carries the object over the container's rim, not through it: both carry waypoints keep the
+    # object's bottom 2 cm above the secondary object's top (the storage box's 7 cm walls; trays are lower)
+    clear = _over_rim_height(spec) + 0.02
+    K1 = _T(T0[:3, :3], np.append(T0[:2, 3], max(T0[2, 3] + lift, clear)))
+    K2 = _T(G[:3, :3], np.append(G[:2, 3], max(G[2, 3] + hover, clear)))
     return [T0, K1, K2, G], _fractions(rng, [0.25, 0.5, 0.25])
+
+
+def _over_rim_height(spec: SceneSpec) -> float:
+    """World height (m) of the manipulated body's origin at which its lowest point is level with the
+    secondary object's highest point (0 without a secondary object)."""
+    if spec.secondary is None:
+        return 0.0
+    sec_pts = spec.secondary.T_world_body[:3, :3] @ spec.secondary.surface_points(400).T
+    top = float(spec.secondary.T_world_body[2, 3] + sec_pts[2].max())
+    obj = spec.manipulated
+    below = float(-(obj.T_world_body[:3, :3] @ obj.surface_points(400).T)[2].min())
+    return top + below
 
 
 def _fractions(rng: np.random.Generator, base: list[float]) -> np.ndarray:
