@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from server_testlib import Episodes
+from server_testlib import Episodes, upload
 
 from server.main import create_app
 from server.settings import Settings
@@ -37,3 +37,11 @@ def settings(tmp_path: Path) -> Settings:
 def client(settings: Settings) -> Iterator[TestClient]:
     with TestClient(create_app(settings)) as c:
         yield c
+
+
+@pytest.fixture
+def demo(client: TestClient, episodes: Episodes) -> dict:
+    """One uploaded demo (our mask layout) as the API answered it."""
+    r = upload(client, "ours.zip", episodes.zip(episodes.ours()))
+    assert r.status_code == 201, r.text
+    return r.json()

@@ -124,3 +124,10 @@ class LiveServer:
     def __exit__(self, *exc: object) -> None:
         self.server.should_exit = True
         self.thread.join(timeout=20)
+
+
+def mask_png(mask: np.ndarray) -> bytes:
+    """(H, W) bool mask -> 8-bit PNG bytes (255 inside), as a client PUTs it."""
+    ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
+    assert ok
+    return buf.tobytes()

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from server_testlib import Episodes, H, W, upload
+from server_testlib import Episodes, H, W, mask_png, upload
 from sqlalchemy import inspect, select, text
 
 from server.jobs.runner import context_for
@@ -21,18 +20,7 @@ from storage.blobs import BlobStore
 from storage.db import MIGRATIONS_DIR, Database
 from storage.models import Demo, Frame, Mask, MaskSource
 
-
-@pytest.fixture
-def demo(client: TestClient, episodes: Episodes) -> dict:
-    r = upload(client, "ours.zip", episodes.zip(episodes.ours()))
-    assert r.status_code == 201, r.text
-    return r.json()
-
-
-def _png(mask: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
-    assert ok
-    return buf.tobytes()
+PNG = {"content-type": "image/png"}
 
 
 def _get(client: TestClient, did: int) -> dict:
@@ -76,7 +64,7 @@ def test_every_write_path_is_visible_right_after_it(client: TestClient, settings
     # PUT a new mask, then DELETE it
     m = np.zeros((H, W), bool)
     m[2:9, 3:7] = True
-    r = client.put(f"/api/v1/demos/{did}/frames/0/masks/hand", content=_png(m), headers={"content-type": "image/png"})
+    r = client.put(f"/api/v1/demos/{did}/frames/0/masks/hand", content=mask_png(m), headers=PNG)
     assert r.status_code == 200, r.text
     assert _get(client, did)["mask_counts"]["hand"] == 1
     _served_from_cache(client, did)

@@ -8,24 +8,13 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from server_testlib import Episodes, H, W, upload
+from server_testlib import Episodes, H, W, mask_png, upload
 
 from server.main import create_app
 from server.settings import Settings
 from storage.blobs import BlobStore
 
-
-@pytest.fixture
-def demo(client: TestClient, episodes: Episodes) -> dict:
-    r = upload(client, "ours.zip", episodes.zip(episodes.ours()))
-    assert r.status_code == 201, r.text
-    return r.json()
-
-
-def _png(mask: np.ndarray) -> bytes:
-    ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
-    assert ok
-    return buf.tobytes()
+PNG = {"content-type": "image/png"}
 
 
 def test_demo_list_get_patch(client: TestClient, demo: dict) -> None:
@@ -83,27 +72,27 @@ def test_masks_put_get_delete(client: TestClient, demo: dict) -> None:
     assert (r.status_code, r.json()["detail"]) == (404, f"frame 1 of demo {did} has no secondary mask")
     m = np.zeros((H, W), bool)
     m[3:9, 4:20] = True
-    r = client.put(url, content=_png(m), headers={"content-type": "image/png"})
+    r = client.put(url, content=mask_png(m), headers=PNG)
     assert r.status_code == 200, r.text
     assert {"kind": "secondary", "source": "edited", "url": url} in r.json()["masks"]
     got = client.get(url)
     assert got.headers["x-mask-source"] == "edited"
     np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(got.content, np.uint8), 0) > 0, m)
     # replacing the imported object mask marks it edited
-    r = client.put(f"/api/v1/demos/{did}/frames/1/masks/object", content=_png(m), headers={"content-type": "image/png"})
+    r = client.put(f"/api/v1/demos/{did}/frames/1/masks/object", content=mask_png(m), headers=PNG)
     assert {"kind": "object", "source": "edited", "url": f"/api/v1/demos/{did}/frames/1/masks/object"} in r.json()[
         "masks"
     ]
 
-    r = client.put(url, content=_png(np.ones((10, 10), bool)), headers={"content-type": "image/png"})
+    r = client.put(url, content=mask_png(np.ones((10, 10), bool)), headers=PNG)
     assert (r.status_code, r.json()["detail"]) == (422, f"mask is 10x10 but frames are {W}x{H}")
-    r = client.put(url, content=b"not a png", headers={"content-type": "image/png"})
+    r = client.put(url, content=b"not a png", headers=PNG)
     assert (r.status_code, r.json()["detail"]) == (422, "the mask is not a decodable PNG image")
-    r = client.put(url, content=_png(m), headers={"content-type": "image/jpeg"})
+    r = client.put(url, content=mask_png(m), headers={"content-type": "image/jpeg"})
     assert (r.status_code, r.json()["detail"]) == (415, "expected an image/png body, got content type 'image/jpeg'")
-    r = client.put(url, content=b"", headers={"content-type": "image/png"})
+    r = client.put(url, content=b"", headers=PNG)
     assert (r.status_code, r.json()["detail"]) == (422, "empty body: expected a PNG mask")
-    r = client.put(f"/api/v1/demos/{did}/frames/1/masks/tail", content=_png(m), headers={"content-type": "image/png"})
+    r = client.put(f"/api/v1/demos/{did}/frames/1/masks/tail", content=mask_png(m), headers=PNG)
     assert (r.status_code, r.json()["detail"]) == (
         404,
         "unknown mask kind 'tail': valid kinds are object, secondary, hand",
