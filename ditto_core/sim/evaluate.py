@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ditto_core.documents import TrajDocument, WarpedDocument
+from ditto_core.rigid import rotation_angle
 from ditto_core.scenes.spec import ObjectSpec
 
 __all__ = ["WarpJudgement", "judge_warp", "oracle_warp"]
@@ -31,10 +32,8 @@ class WarpJudgement:
 
 
 def _err(A: np.ndarray, B: np.ndarray) -> tuple[float, float]:
-    d = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
-    R = A[:3, :3].T @ B[:3, :3]
-    ang = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
-    return d, ang
+    """(distance m, angle deg) between two poses."""
+    return float(np.linalg.norm(A[:3, 3] - B[:3, 3])), float(np.degrees(rotation_angle(A[:3, :3].T @ B[:3, :3])))
 
 
 def judge_warp(
@@ -67,11 +66,11 @@ def judge_warp(
 
     def anchors(body: ObjectSpec, T_demo_cam_body: np.ndarray) -> list[np.ndarray]:
         # T_live_demo for every unobservable turn of the body about its own z axis
-        return [P @ np.linalg.inv(T_demo_cam_body) for P in body.symmetric_poses(T_cw @ body.T_world_body)]
+        return [S @ np.linalg.inv(T_demo_cam_body) for S in body.symmetric_poses(T_cw @ body.T_world_body)]
 
     obj_rel = anchors(spec.manipulated, gt.T_cam_object[f0])
-    e0 = min(_err(W[0], T @ P[0])[0] for T in obj_rel)
-    a0 = min(_err(W[0], T @ P[0])[1] for T in obj_rel)
+    errs0 = [_err(W[0], T @ P[0]) for T in obj_rel]
+    e0, a0 = min(e for e, _ in errs0), min(a for _, a in errs0)
     alpha_end = float(warped.alpha[-1]) if warped.alpha else 1.0
     sec_rel: list[np.ndarray] = []
     if spec.secondary is not None and gt.T_cam_secondary is not None and traj.has_secondary:
