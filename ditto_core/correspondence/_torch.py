@@ -23,21 +23,6 @@ def limit_threads(num_threads: int | None) -> None:
         torch.set_num_threads(wanted)
 
 
-def resolve_weight_file(weights: str | None, *, env: str, what: str, hint: str) -> Path:
-    """The configured weight file of ``what``: the ``weights`` option, else the variable ``env``.
-
-    Raises:
-        MissingWeights: none is configured, or the file does not exist (``hint`` says how to configure one).
-    """
-    path = weights or os.environ.get(env)
-    if not path:
-        raise MissingWeights(f"{what} needs a local weight file and none is configured: {hint}")
-    file = Path(path).expanduser()
-    if not file.is_file():
-        raise MissingWeights(f"{what} weight file {str(file)!r} does not exist; {hint}")
-    return file
-
-
 def load_state_dict(path: str | Path, *, what: str, hint: str) -> dict[str, Any]:
     """Load a torch state dict from a local file, safely (``weights_only=True``, never pickled code).
 

@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from ditto_core.correspondence._common import check_inputs, in_mask, to_gray
-from ditto_core.correspondence._torch import limit_threads, load_state_dict, resolve_weight_file
+from ditto_core.correspondence._torch import limit_threads, load_state_dict
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.errors import InvalidConfig, MissingWeights
+from ditto_core.weights import resolve_weight_file
 
 __all__ = ["LOFTR_WEIGHTS_ENV", "LoftrConfig", "LoftrMatcher", "load_loftr", "resolve_weights"]
 

@@ -19,9 +19,10 @@ import numpy as np
 
 from ditto_core.correspondence._common import check_inputs, check_positive
 from ditto_core.correspondence._flow import flow_correspondences
-from ditto_core.correspondence._torch import limit_threads, load_state_dict, resolve_weight_file
+from ditto_core.correspondence._torch import limit_threads, load_state_dict
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.errors import InvalidConfig, MissingWeights
+from ditto_core.weights import resolve_weight_file
 
 __all__ = ["RAFT_WEIGHTS_ENV", "RaftConfig", "RaftFlow", "load_raft", "resolve_weights"]
 

@@ -20,7 +20,6 @@ Frames: everything in one frame with +z up (the arm base), metres. The tool fram
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 
 from ditto_core.camera import Intrinsics
 from ditto_core.errors import InvalidConfig, MissingWeights, NoReachableGrasp
+from ditto_core.weights import resolve_weight_file
 
 __all__ = [
     "Grasp",
@@ -451,15 +451,8 @@ class ContactGraspNet:
     ENV = "DITTO_CGN_WEIGHTS"
 
     def __init__(self, weights: str | Path | None = None) -> None:
-        path = weights or os.environ.get(self.ENV)
-        if not path:
-            raise MissingWeights(
-                f"Contact-GraspNet needs a local checkpoint: set {self.ENV}=/path/to/weights or use the default "
-                "'antipodal' grasp sampler"
-            )
-        p = Path(path)
-        if not p.is_file():
-            raise MissingWeights(f"Contact-GraspNet weights {p} (from {self.ENV}) do not exist or are not a file")
+        hint = f"set {self.ENV}=/path/to/checkpoint or use the default 'antipodal' sampler"
+        p = resolve_weight_file(weights, env=self.ENV, what="Contact-GraspNet", hint=hint)
         try:
             import contact_graspnet_pytorch  # type: ignore[import-not-found]
         except ImportError as exc:

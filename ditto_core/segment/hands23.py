@@ -17,7 +17,7 @@ import numpy as np
 
 from ditto_core.errors import MissingWeights
 from ditto_core.recording import MaskKind
-from ditto_core.segment.weights import resolve_weights
+from ditto_core.weights import resolve_weight_file
 
 __all__ = ["HANDS23_ENV", "HANDS23_CONFIG_ENV", "Hands23Config", "Hands23Segmenter"]
 
@@ -44,7 +44,9 @@ class Hands23Segmenter:
 
     def __init__(self, config: Hands23Config | None = None) -> None:
         self.config = config or Hands23Config()
-        self.weights: Path = resolve_weights("Hands23", self.config.weights, HANDS23_ENV, _HINT)
+        self.weights: Path = resolve_weight_file(
+            self.config.weights, env=HANDS23_ENV, what="Hands23", hint=f"set {HANDS23_ENV}=/path/to/weights ({_HINT})"
+        )
         cfg_file = self.config.config_file or os.environ.get(HANDS23_CONFIG_ENV, "").strip()
         if not cfg_file or not Path(cfg_file).is_file():
             raise MissingWeights(

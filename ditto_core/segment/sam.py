@@ -14,7 +14,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ditto_core.errors import InvalidConfig, MissingWeights
-from ditto_core.segment.weights import resolve_weights
+from ditto_core.weights import resolve_weight_file
 
 __all__ = ["SAM_ENV", "SamConfig", "SamSegmenter"]
 
@@ -44,7 +44,9 @@ class SamSegmenter:
 
     def __init__(self, config: SamConfig | None = None) -> None:
         self.config = config or SamConfig()
-        self.weights: Path = resolve_weights("SAM", self.config.weights, SAM_ENV, _HINT)
+        self.weights: Path = resolve_weight_file(
+            self.config.weights, env=SAM_ENV, what="SAM", hint=f"set {SAM_ENV}=/path/to/weights ({_HINT})"
+        )
         try:
             from segment_anything import sam_model_registry  # type: ignore[import-not-found]
         except ImportError as exc:

@@ -70,7 +70,7 @@ def test_raft_missing_corrupt_and_foreign_files(
 ) -> None:
     args = (tiny_pair.image_a, tiny_pair.image_b, tiny_pair.mask_a)
     monkeypatch.setenv(RAFT_WEIGHTS_ENV, str(tmp_path / "nope.pth"))
-    with pytest.raises(MissingWeights, match="nope.pth' does not exist"):
+    with pytest.raises(MissingWeights, match="nope.pth' \\(from DITTO_RAFT_WEIGHTS\\) does not exist"):
         get_method("raft")(*args)
     corrupt = tmp_path / "corrupt.pth"
     corrupt.write_bytes(b"not a checkpoint")

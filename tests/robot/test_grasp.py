@@ -71,7 +71,7 @@ def test_contact_graspnet_needs_weights(monkeypatch: pytest.MonkeyPatch, tmp_pat
     monkeypatch.delenv("DITTO_CGN_WEIGHTS", raising=False)
     with pytest.raises(MissingWeights, match="DITTO_CGN_WEIGHTS"):
         ContactGraspNet()
-    with pytest.raises(MissingWeights, match="do not exist"):
+    with pytest.raises(MissingWeights, match="nope.pt' \\(given\\) does not exist"):
         ContactGraspNet(tmp_path / "nope.pt")
 
 

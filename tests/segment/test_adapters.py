@@ -16,7 +16,7 @@ def test_sam_without_weights_names_the_variable(monkeypatch) -> None:
     with pytest.raises(MissingWeights, match="set DITTO_SAM_WEIGHTS=.*never downloads"):
         SamSegmenter()
     monkeypatch.setenv(SAM_ENV, "/nonexistent/sam.pth")
-    with pytest.raises(MissingWeights, match="not found: DITTO_SAM_WEIGHTS points to /nonexistent/sam.pth"):
+    with pytest.raises(MissingWeights, match="'/nonexistent/sam.pth' \\(from DITTO_SAM_WEIGHTS\\) does not exist"):
         SamSegmenter()
 
 
