@@ -141,7 +141,8 @@ def _grasp(spec: SceneSpec, T_wo: np.ndarray, rng: np.random.Generator) -> tuple
         axis = R0[:, 2]
         x = _toward_camera(np.cross(np.array([0, 0, 1.0]), axis))
         Rh = _frame(down + jitter, x)
-        return _T(Rh, p0 + 0.02 * axis), HandShape(0.055, 0.055, 0.02)
+        r = spec.manipulated.parts[0].size[0]  # the roll's radius
+        return _T(Rh, p0 + 0.02 * axis), HandShape(r, r, 0.02)
     if task == "hanoi_ring":
         radial = rot_z(np.deg2rad(rng.uniform(-30, 30))) @ np.array([1.0, 0.0, 0.0])
         Rh = _frame(down + jitter, radial)
@@ -186,7 +187,8 @@ def _keys(spec: SceneSpec, T0: np.ndarray, rng: np.random.Generator) -> tuple[li
         R_min = Rotation.align_vectors([up], [axis])[0].as_matrix()
         R_up = R_min @ T0[:3, :3]
         shift = rng.uniform(-0.05, 0.05, size=2) + np.array([0.05, 0.03])
-        p_end = np.array([T0[0, 3] + shift[0], T0[1, 3] + shift[1], 0.11])
+        half_length = spec.manipulated.parts[0].size[1]  # standing on its end
+        p_end = np.array([T0[0, 3] + shift[0], T0[1, 3] + shift[1], half_length])
         mid = _T(Rotation.from_matrix(np.stack([T0[:3, :3], R_up])).mean().as_matrix(), T0[:3, 3] + up * (lift + 0.04))
         above = _T(R_up, p_end + up * rng.uniform(0.02, 0.04))
         return [T0, mid, above, _T(R_up, p_end)], _fractions(rng, [0.3, 0.45, 0.25])

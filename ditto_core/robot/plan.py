@@ -155,6 +155,9 @@ class PlanConfig:
     # pose (the sparse demo waypoints cut the corner over a peg or a container's rim) is replaced from there by
     # a move at that height to above the goal and a straight descent (0 switches it off)
     set_down_height: float = 0.1
+    # ... or, for a path that never rises that high over its end (a charger carried 4-6 cm above its socket),
+    # from its last waypoint at >= 80 % of its greatest height over the end, when that is >= set_down_min
+    set_down_min: float = 0.02
     drop_lateral: float = 0.008
     drop_angle: float = 0.2
 
@@ -226,16 +229,18 @@ def _lift_off(dense: np.ndarray, cfg: PlanConfig) -> np.ndarray:
 
 def _set_down(T_bo: np.ndarray, cfg: PlanConfig) -> np.ndarray:
     """(T, 4, 4) object poses -> the same path ending in a straight descent onto the last pose: from the last
-    waypoint ``k`` at least ``set_down_height`` above the goal, the object moves level to above the goal
-    (turning to the goal's orientation) and descends in 1 cm steps. Unchanged when the path never rises that
-    high over its end or already ends vertically (within ``drop_lateral``)."""
-    H = cfg.set_down_height
-    if H <= 0 or len(T_bo) < 3:
+    waypoint ``k`` at least ``min(set_down_height, 0.8 h_top)`` above the goal (``h_top``: the path's greatest
+    height over its end), the object moves level to above the goal (turning to the goal's orientation) and
+    descends in 1 cm steps. An insertion is a straight descent even where the demonstration's sampled frames
+    cut the corner from the carry height into the socket. Unchanged when ``h_top < set_down_min`` (a level
+    pull, a pour that ends at its highest point) or the path already ends vertically (within ``drop_lateral``)."""
+    if cfg.set_down_height <= 0 or len(T_bo) < 3:
         return T_bo
     h = T_bo[:, 2, 3] - T_bo[-1, 2, 3]
-    high = np.nonzero(h >= H)[0]
-    if len(high) == 0:
+    h_top = float(h.max())
+    if h_top < cfg.set_down_min:
         return T_bo
+    high = np.nonzero(h >= min(cfg.set_down_height, 0.8 * h_top))[0]
     k = int(high[-1])
     if k == len(T_bo) - 1 or float(np.linalg.norm(T_bo[k, :2, 3] - T_bo[-1, :2, 3])) <= cfg.drop_lateral:
         return T_bo

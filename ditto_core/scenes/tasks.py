@@ -208,6 +208,16 @@ def _cleanup_box(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
     return [box, storage], _goal_place(_v(0.0, 0.0, 0.008 + 0.032))
 
 
+# The paper's object is a paper-towel roll (Table IV) that its Panda picked up (Sec. IV-E). A full roll is
+# ~11 cm across, wider than the Panda hand's 8 cm stroke, and a solid 11 cm cylinder offers no antipodal
+# grasp; a grasp of the wall at the open end needs a finger in the bore, which the single view never sees.
+# The scene's roll is therefore a half-used one, as thin as a hand can hold: 6.2 cm across (paper wound on a
+# 4.2 cm cardboard core, the brown discs at the ends), 22 cm long (a standard towel width), 80 g, the default
+# paper-on-rubber friction. Upright on its end it tips over only beyond 16 deg (atan(3.1 / 11)).
+ROLL_RADIUS = 0.031
+ROLL_HALF_LENGTH = 0.11
+
+
 def _paperroll(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
     x, y = rng.uniform(-0.15, 0.1), rng.uniform(-0.08, 0.1)
     lying = rot_z(rng.uniform(-0.5, 0.5)) @ rot_y(np.pi / 2)
@@ -215,12 +225,12 @@ def _paperroll(rng: np.random.Generator) -> tuple[list[ObjectSpec], GoalSpec]:
         "roll",
         "manipulated",
         (
-            _cyl(0.055, 0.11, (0, 0, 0), (0.95, 0.95, 0.93, 1), "checker"),
-            _cyl(0.02, 0.1105, (0, 0, 0), (0.55, 0.42, 0.3, 1), "noise"),
+            _cyl(ROLL_RADIUS, ROLL_HALF_LENGTH, (0, 0, 0), (0.95, 0.95, 0.93, 1), "checker"),
+            _cyl(0.021, ROLL_HALF_LENGTH + 0.0005, (0, 0, 0), (0.55, 0.42, 0.3, 1), "noise"),
         ),
-        _v(x, y, 0.055),
+        _v(x, y, ROLL_RADIUS),
         _q(lying),
-        mass=0.15,
+        mass=0.08,
     )
     return [roll], GoalSpec("upright", None, axis=(0.0, 0.0, 1.0), tol_rot=0.3)
 

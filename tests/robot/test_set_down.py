@@ -28,6 +28,23 @@ def test_set_down_ends_in_a_vertical_descent_and_leaves_level_paths_alone() -> N
     np.testing.assert_allclose(_set_down(vertical, cfg), vertical)
 
 
+def test_set_down_below_the_full_height_an_insertion_from_a_low_hover() -> None:
+    """A charger carried 4.5 cm above its socket (never 10 cm over the goal): the demo's sampled frames cut
+    the corner from the hover into the socket; the set-down starts at the last hover waypoint instead."""
+    cfg = PlanConfig()
+    path = _poses([(0, 0, 0.03), (0.02, 0, 0.075), (0.2, 0.01, 0.07), (0.21, 0.0, 0.025), (0.212, 0.0, 0.0)])
+    out = _set_down(path, cfg)
+    np.testing.assert_allclose(out[:3], path[:3])  # up to the last waypoint >= 0.8 x 7.5 cm above the end
+    tail = out[3:]
+    np.testing.assert_allclose(tail[:, :2, 3], np.tile([0.212, 0.0], (len(tail), 1)), atol=1e-12)
+    assert tail[0, 2, 3] == 0.07 and tail[-1, 2, 3] == 0.0 and np.all(np.diff(tail[:, 2, 3]) < 0)
+    # a path that ends at its highest point (a pour) or rises less than set_down_min is left alone
+    pour = _poses([(0, 0, 0.0), (0.1, 0, 0.15), (0.15, 0, 0.16)])
+    assert _set_down(pour, cfg) is pour
+    low = _poses([(0, 0, 0.0), (0.0, 0, 0.015), (0.1, 0, 0.012), (0.12, 0, 0.0)])
+    assert _set_down(low, cfg) is low
+
+
 def test_early_release_above_a_peg_taller_than_the_fingers() -> None:
     """A ring held on its side (tcp 3.4 cm off the ring's axis, approach down) lowered onto a 14 cm peg:
     the palm (4.5 cm above the tcp) meets the peg's top before the ring is down; the hand lets go above."""
