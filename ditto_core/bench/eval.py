@@ -384,7 +384,7 @@ def _warp_errors(demo: _Episode, live: _Episode, P_demo: np.ndarray, W: np.ndarr
     T_lo = gl.T_cam_object[l0]
     turns_o = [S @ np.linalg.inv(T_lo) for S in obj.symmetric_poses(T_lo)] if obj is not None else [np.eye(4)]
     starts = [U @ rel_obj @ gd.motion(f0, s0) @ P_demo[0] for U in turns_o]
-    rs, ts = min((_pose_err(W[0], S) for S in starts), key=lambda e: e[1] / 0.01 + e[0] / 0.05)
+    rs, ts = _closest_pose_err(W[0], np.asarray(starts))
     if rel_sec is not None and gl.T_cam_secondary is not None:
         T_ls = gl.T_cam_secondary[l0]
         turns_s = [S @ np.linalg.inv(T_ls) for S in sec.symmetric_poses(T_ls)] if sec is not None else [np.eye(4)]
@@ -392,8 +392,25 @@ def _warp_errors(demo: _Episode, live: _Episode, P_demo: np.ndarray, W: np.ndarr
     else:
         anchors = [U @ rel_obj for U in turns_o]
     ends = [A @ gd.motion(f0, f1) @ P_demo[0] for A in anchors]
-    re, te = min((_pose_err(W[-1], E) for E in ends), key=lambda e: e[1] / 0.01 + e[0] / 0.05)
+    if obj is not None:
+        # the same holds for the object's own turns at its true end pose (a roll stood up, spun about its axis)
+        spun = []
+        for A, E in zip(anchors, ends, strict=True):
+            T_end = A @ gd.T_cam_object[f1]
+            spun += [S @ np.linalg.inv(T_end) @ E for S in obj.symmetric_poses(T_end)]
+        ends = spun
+    re, te = _closest_pose_err(W[-1], np.asarray(ends))
     return dict(rot_start=rs, trans_start=ts, rot_end=re, trans_end=te, ok=True)
+
+
+def _closest_pose_err(T_est: np.ndarray, T_candidates: np.ndarray) -> tuple[float, float]:
+    """(rotation rad, translation m) of ``T_est`` (4, 4) to the nearest of ``T_candidates`` (K, 4, 4), nearest by
+    translation / 1 cm + rotation / 0.05 rad (the target's units), vectorised over the K candidates."""
+    R = T_est[None, :3, :3] @ np.transpose(T_candidates[:, :3, :3], (0, 2, 1))
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    t = np.linalg.norm(T_candidates[:, :3, 3] - T_est[:3, 3], axis=1)
+    k = int(np.argmin(t / 0.01 + np.arccos(cos) / 0.05))
+    return _pose_err(T_est, T_candidates[k])
 
 
 @functools.lru_cache(maxsize=256)
