@@ -81,6 +81,13 @@ class GraspConfig:
     max_grasps: int = 200
     min_quality: float = 0.15  # weaker candidates are dropped
     min_antipodal: float = 0.3  # contacts this far from antipodal (edge and corner pinches) are dropped
+    # a contact side is a *seen edge* when none of its normals is inside the friction cone, most of them face the
+    # palm (the pad meets the face the hand comes from: the top of a mug at its rim) and the space just beyond it
+    # along the closing axis is seen to be free: squeezing pushes the object out of the hand. Such grasps are
+    # dropped; a side whose far face is hidden from the camera is not evidence against the grasp (single view)
+    edge_palm_facing: float = 0.6  # mean normal component towards the palm above this: the side faces the palm
+    edge_probe: float = 0.003  # metres beyond the side's outermost contact point where free space is probed
+    edge_hidden_margin: float = 0.005  # a probe this far behind the observed surface counts as hidden (unknown)
     rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
     part_gap: float = 0.012  # a gap this wide along the closing axis separates two graspable parts
     pad_straddle: float = 0.3  # contact points needed on both sides of the pad centre, this share of its half width
@@ -101,6 +108,7 @@ class Grasp:
     quality: float
     depth: float
     opening: float = 0.08  # metres between the pads on the approach (pre-shaped below the full stroke)
+    sides: tuple[float, float] = (1.0, 1.0)  # antipodality of the two contact patches (-y, +y side), each in [0, 1]
 
     @property
     def position(self) -> np.ndarray:
@@ -153,8 +161,8 @@ class FreeSpace:
         self.T_cam_frame = np.linalg.inv(np.asarray(T_frame_cam, dtype=np.float64))
         self.margin = float(margin)
 
-    def hidden(self, points: np.ndarray) -> np.ndarray:
-        """(N,) bool for (N, 3) points in the query frame."""
+    def hidden(self, points: np.ndarray, margin: float | None = None) -> np.ndarray:
+        """(N,) bool for (N, 3) points in the query frame (``margin`` overrides the instance's, metres)."""
         p = np.asarray(points, dtype=np.float64) @ self.T_cam_frame[:3, :3].T + self.T_cam_frame[:3, 3]
         K = self.K
         h, w = self.depth.shape
@@ -166,7 +174,7 @@ class FreeSpace:
         out = np.zeros(len(p), dtype=bool)
         idx = np.nonzero(inside)[0]
         d = self.depth[v[idx].astype(int), u[idx].astype(int)]
-        out[idx] = np.isfinite(d) & (z[idx] > d + self.margin)
+        out[idx] = np.isfinite(d) & (z[idx] > d + (self.margin if margin is None else margin))
         return out
 
     def hidden_fraction(self, points: np.ndarray) -> float:
@@ -371,6 +379,10 @@ def _grasp_on_part(
     antipodal = max(al, ar) * 0.6 + min(al, ar) * 0.4
     if antipodal < cfg.min_antipodal:
         return None
+    if free_space is not None:
+        for score, side, sign in ((al, left, -1.0), (ar, right, 1.0)):
+            if score == 0.0 and _seen_edge(npad[side], sign, ypad, cx, tz, R, centroid, g, cfg, free_space):
+                return None
     # collisions of the open fingers and the palm along the approach corridor
     qy = np.abs(S[:, 1] - cy)
     qz = S[:, 2] - tz
@@ -416,7 +428,33 @@ def _grasp_on_part(
     T[:3, 3] = centroid + R @ np.array([cx, cy, tz])
     if free_space is not None and free_space.hidden_fraction(_finger_samples(T, g, cfg, opening)) > 0.0:
         return None
-    return Grasp(T, width, float(quality), float(depth), float(opening))
+    return Grasp(T, width, float(quality), float(depth), float(opening), (al, ar))
+
+
+def _seen_edge(
+    n_side: np.ndarray,
+    sign: float,
+    ypad: np.ndarray,
+    cx: float,
+    tz: float,
+    R: np.ndarray,
+    centroid: np.ndarray,
+    g: GripperGeometry,
+    cfg: GraspConfig,
+    free_space: FreeSpace,
+) -> bool:
+    """True when one contact side (normals ``n_side`` (K, 3) in the rotated frame, on the ``sign`` side of the
+    closing axis) is an edge seen as such: its normals face the palm (-z of the rotated frame) and a 3 x 3 grid of
+    probes ``edge_probe`` beyond its outermost point, over the pad's area, is all in observed free space."""
+    if len(n_side) == 0 or float(np.mean(-n_side[:, 2])) < cfg.edge_palm_facing:
+        return False
+    y = (ypad.max() if sign > 0 else ypad.min()) + sign * cfg.edge_probe
+    xs = cx + np.array([-0.5, 0.0, 0.5]) * g.pad_half_width
+    zs = tz + np.array([-0.5, 0.0, 0.5]) * g.pad_half_height
+    X, Z = np.meshgrid(xs, zs, indexing="ij")
+    local = np.stack([X.ravel(), np.full(X.size, y), Z.ravel()], axis=1)
+    probes = centroid + local @ R.T
+    return not bool(free_space.hidden(probes, margin=cfg.edge_hidden_margin).any())
 
 
 def rank_grasps(

@@ -176,8 +176,9 @@ def panda_mjcf(
     a controller tracking ``q_d(t)`` sends ``q_d + (kv / kp) dq_d`` so the pair acts as PD with velocity
     feed-forward (see :func:`actuator_gains`); the two fingers are coupled by an equality
     and driven by one position actuator ``{prefix}gripper`` (ctrl = opening per finger, metres,
-    force-limited to 70 N as the real hand). Arm bodies use gravity compensation, as the Panda's
-    controller does. Robot geoms are contype 2 / conaffinity 1: they touch the world, not each other.
+    force-limited to 70 N as the real hand; a negative ctrl saturates the force: a force-controlled grasp).
+    Arm bodies use gravity compensation, as the Panda's controller does. Robot geoms are contype 2 /
+    conaffinity 1: they touch the world, not each other.
     """
     links, joints = _parse_urdf()
     children: dict[str, list[_Joint]] = {}
@@ -256,7 +257,7 @@ def panda_mjcf(
         )
     acts.append(
         f'<position name="{prefix}gripper" joint="{prefix}{FINGER_JOINTS[0]}" kp="2000" kv="40" '
-        f'ctrlrange="0 {FINGER_OPEN}" forcerange="-70 70"/>'
+        f'ctrlrange="-{FINGER_OPEN} {FINGER_OPEN}" forcerange="-70 70"/>'
     )
     equality = (
         f'<joint joint1="{prefix}{FINGER_JOINTS[1]}" joint2="{prefix}{FINGER_JOINTS[0]}" polycoef="0 1 0 0 0" '

@@ -35,6 +35,19 @@ class ExecConfig:
     # (~3 kN/m at the hand instead of ~11 kN/m) that the finger friction holds, instead of tearing the
     # hand off the handle; gravity compensation keeps the compliant arm from sagging
     follow_stiffness: float = 0.25
+    # the closed hand squeezes with this actuator force (N; the real Panda hand's continuous grasp force is 70 N):
+    # the finger target is set so far inside the object that the force-limited actuator saturates, as the real
+    # hand's force-controlled grasp (before, the target was 0 m and the force fell with the width: 20 N on 2 cm)
+    grip_force: float = 70.0
+    # the arm is compliant (this fraction of its stiffness) while the hand closes: the Panda's fingers are coupled,
+    # so on a fixed part (a door handle) a grasp centred a few mm off lets one finger meet the part first and,
+    # with a stiff arm, stop both (before: "closed to 19 mm without both fingers touching"); a compliant arm lets
+    # the finger force centre the hand on the part, as an impedance-controlled arm does
+    close_stiffness: float = 0.25
+    # slip detection while following (what a real hand senses: its width and its contacts): the object is lost
+    # when the fingers close this much further per finger than at the grasp, or stay off it this long
+    slip_closure: float = 0.003
+    slip_time: float = 0.15
 
 
 @dataclass
@@ -67,6 +80,7 @@ class _Sim:
             for j in FINGER_JOINTS
         ]
         self.dt = float(model.opt.timestep)  # type: ignore[attr-defined]
+        self.grip_kp = float(model.actuator_gainprm[self.grip_act][0])  # type: ignore[attr-defined]
         gain = np.array([model.actuator_gainprm[a][0] for a in self.arm_act])  # type: ignore[attr-defined]
         kv = np.array([-model.actuator_biasprm[a][2] for a in self.arm_act])  # type: ignore[attr-defined]
         self.kp0, self.kv0 = gain, kv
@@ -112,12 +126,24 @@ class _Sim:
             self.t_render += time.perf_counter() - t1
             self.next_frame += self.frame_dt
 
-    def follow(self, path: TimedPath, grip: float | None, *, stop_error: float = np.inf) -> bool:
-        """Track ``path``; False (and stop) when the tracking error exceeds ``stop_error``."""
+    def follow(
+        self,
+        path: TimedPath,
+        grip: float | None,
+        *,
+        stop_error: float = np.inf,
+        watch: Callable[[], None] | None = None,
+        watch_dt: float = 0.01,
+    ) -> bool:
+        """Track ``path``; False (and stop) when the tracking error exceeds ``stop_error``. ``watch`` is called
+        every ``watch_dt`` simulated seconds (slip monitoring)."""
         n = int(np.ceil(path.duration / self.dt))
+        every = max(1, int(round(watch_dt / self.dt)))
         for k in range(1, n + 1):
             t = k * self.dt
             self.step(path.sample(t), grip, path.velocity(t))
+            if watch is not None and k % every == 0:
+                watch()
             if self.max_err > stop_error:
                 return False
         return True
@@ -126,6 +152,38 @@ class _Sim:
         q = self.q_target
         for _ in range(int(np.ceil(seconds / self.dt))):
             self.step(q, grip)
+
+
+class _SlipWatch:
+    """Called during the follow: notes when the hand lost the object, from what a real hand senses: the fingers
+    closing further than at the grasp (``slip_closure`` per finger) or no contact on both fingers for
+    ``slip_time`` seconds. ``lost_at``: simulated seconds into the follow, ``why``: which sign."""
+
+    def __init__(self, sim: _Sim, model: object, data: object, bodies: set[int], gap: float, cfg: ExecConfig) -> None:
+        self.sim, self.model, self.data, self.bodies, self.gap0, self.cfg = sim, model, data, bodies, gap, cfg
+        self.t0 = float(data.time)  # type: ignore[attr-defined]
+        self.off_since: float | None = None
+        self.lost_at: float | None = None
+        self.why = ""
+
+    def __call__(self) -> None:
+        if self.lost_at is not None:
+            return
+        t = float(self.data.time)  # type: ignore[attr-defined]
+        if self.sim.finger() < self.gap0 - self.cfg.slip_closure:
+            self.why = f"fingers closed {2 * (self.gap0 - self.sim.finger()) * 1000:.0f} mm further"
+            self._lost(t)
+            return
+        if _hand_touches(self.model, self.data, self.bodies):
+            self.off_since = None
+            return
+        self.off_since = t if self.off_since is None else self.off_since
+        if t - self.off_since >= self.cfg.slip_time:
+            self.why = "contact lost"
+            self._lost(self.off_since)
+
+    def _lost(self, t: float) -> None:
+        self.lost_at = t - self.t0
 
 
 def _hand_touches(model: object, data: object, body_ids: set[int]) -> bool:
@@ -212,7 +270,9 @@ def execute_plan(
         res.grasp_reason = "not attempted"
         return _finish(res, sim, t_wall)
     report(0.3, "close")
-    sim.hold(cfg.close_time, 0.0)
+    squeeze = -cfg.grip_force / sim.grip_kp  # a finger target this far inside saturates the 70 N actuator
+    sim.set_stiffness(cfg.close_stiffness)
+    sim.hold(cfg.close_time, squeeze)
     gap = sim.finger()
     res.finger_gap = gap
     touching = _hand_touches(model, data, object_bodies)
@@ -223,14 +283,16 @@ def execute_plan(
         )
         res.motion_reason = "not attempted"
         sim.hold(cfg.open_time, open_q)
+        sim.set_stiffness(1.0)
         return _finish(res, sim, t_wall)
     res.grasp_ok = True
     report(0.45, "follow")
     sim.max_err = 0.0
     sim.set_stiffness(cfg.follow_stiffness)
-    tracked = sim.follow(plan.follow, 0.0, stop_error=cfg.max_tracking_error)
+    slip = _SlipWatch(sim, model, data, object_bodies, gap, cfg)
+    tracked = sim.follow(plan.follow, squeeze, stop_error=cfg.max_tracking_error, watch=slip)
     hit = ", ".join(_robot_contacts(model, data))
-    held = _hand_touches(model, data, object_bodies)
+    held = _hand_touches(model, data, object_bodies) and slip.lost_at is None
     follow_err = sim.max_err
     report(0.8, "release")
     sim.hold(cfg.open_time, open_q)
@@ -244,7 +306,9 @@ def execute_plan(
             f"the arm could not track the trajectory (error {follow_err:.2f} rad), blocked: {hit or 'no contact'}"
         )
     elif not held:
-        res.motion_reason = "the object slipped out of the hand during the trajectory"
+        res.motion_reason = "the object slipped out of the hand during the trajectory" + (
+            "" if slip.lost_at is None else f" ({slip.why}, {slip.lost_at:.1f} s into it)"
+        )
     else:
         res.motion_ok = True
     report(1.0, "done")
