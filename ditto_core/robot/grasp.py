@@ -85,6 +85,7 @@ class GraspConfig:
     # palm (the pad meets the face the hand comes from: the top of a mug at its rim) and the space just beyond it
     # along the closing axis is seen to be free: squeezing pushes the object out of the hand. Such grasps are
     # dropped; a side whose far face is hidden from the camera is not evidence against the grasp (single view)
+    reject_seen_edges: bool = True
     edge_palm_facing: float = 0.6  # mean normal component towards the palm above this: the side faces the palm
     edge_probe: float = 0.003  # metres beyond the side's outermost contact point where free space is probed
     edge_hidden_margin: float = 0.005  # a probe this far behind the observed surface counts as hidden (unknown)
@@ -379,7 +380,7 @@ def _grasp_on_part(
     antipodal = max(al, ar) * 0.6 + min(al, ar) * 0.4
     if antipodal < cfg.min_antipodal:
         return None
-    if free_space is not None:
+    if free_space is not None and cfg.reject_seen_edges:
         for score, side, sign in ((al, left, -1.0), (ar, right, 1.0)):
             if score == 0.0 and _seen_edge(npad[side], sign, ypad, cx, tz, R, centroid, g, cfg, free_space):
                 return None
