@@ -83,9 +83,11 @@ class GraspConfig:
     min_antipodal: float = 0.3  # contacts this far from antipodal (edge and corner pinches) are dropped
     # a contact side is a *seen edge* when none of its normals is inside the friction cone, most of them face the
     # palm (the pad meets the face the hand comes from: the top of a mug at its rim) and the space just beyond it
-    # along the closing axis is seen to be free: squeezing pushes the object out of the hand. Such grasps are
-    # dropped; a side whose far face is hidden from the camera is not evidence against the grasp (single view)
+    # along the closing axis is seen to be free: the pad holds an edge (a line or point contact), which resists
+    # no torque about the grasp axis. Such grasps are dropped when the trajectory tilts the object (the run
+    # sets reject_seen_edges from edge_tilt_deg); a side whose far face is hidden from the camera is no evidence
     reject_seen_edges: bool = True
+    edge_tilt_deg: float = 30.0  # the run applies the seen-edge rule only to trajectories tilting the object this much
     edge_palm_facing: float = 0.6  # mean normal component towards the palm above this: the side faces the palm
     edge_probe: float = 0.003  # metres beyond the side's outermost contact point where free space is probed
     edge_hidden_margin: float = 0.005  # a probe this far behind the observed surface counts as hidden (unknown)

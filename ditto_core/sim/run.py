@@ -23,7 +23,7 @@ import functools
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -283,6 +283,15 @@ def live_object_mask(
     return mask
 
 
+def max_tilt_deg(T_base_object: np.ndarray) -> float:
+    """Largest angle (deg) between the object's first and any later up direction, (T, 4, 4) poses in a +z-up frame:
+    how far the trajectory tilts it (a pour ~75-165 deg; carrying or turning it about the vertical ~0)."""
+    R = np.asarray(T_base_object)[:, :3, :3]
+    up0 = R[0].T @ np.array([0.0, 0.0, 1.0])  # the world's up in the object's first frame
+    c = np.einsum("tij,j->ti", R, up0)[:, 2]  # that direction carried by the object, its z in the world
+    return float(np.degrees(np.arccos(np.clip(c.min(), -1.0, 1.0))))
+
+
 def _transform(T: np.ndarray, p: np.ndarray) -> np.ndarray:
     return p @ T[:3, :3].T + T[:3, 3]
 
@@ -406,7 +415,12 @@ def run_on_robot(
         obstacles_b = voxel_downsample(_transform(T_bc, static_cam), 0.005)
         report(0.06, "grasp candidates")
         free = FreeSpace(depth, K, T_bc)
-        grasps = sample_antipodal_grasps(obj_b, scene_b, viewpoint=T_bc[:3, 3], config=cfg.grasp, free_space=free)
+        # edge contacts resist no torque about the grasp axis: they are dropped where the warped trajectory
+        # tilts the object (a pour), kept for carrying it upright (a box's top edge holds it)
+        tilt = max_tilt_deg(np.einsum("ij,tjk->tik", T_bc, warped.poses()))
+        metrics["object_tilt_deg"] = tilt
+        gcfg = cfg.grasp if tilt >= cfg.grasp.edge_tilt_deg else replace(cfg.grasp, reject_seen_edges=False)
+        grasps = sample_antipodal_grasps(obj_b, scene_b, viewpoint=T_bc[:3, 3], config=gcfg, free_space=free)
         hand_b = None if warped.hand_cam is None else _transform(T_bc, np.asarray(warped.hand_cam)[None])[0]
         ranked = rank_grasps(grasps, hand_position=hand_b, config=cfg.grasp)
     except DittoError as exc:
