@@ -43,7 +43,9 @@ def test_joint_limits_and_actuators_follow_the_urdf() -> None:
         assert np.allclose(m.jnt_range[jid], [kin.lower[i], kin.upper[i]])
     assert m.nu == 8  # seven arm joints + one gripper actuator
     gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "gripper")
-    assert np.allclose(m.actuator_ctrlrange[gid], [0.0, FINGER_OPEN])
+    # negative targets are allowed: the execution squeezes with the saturated 70 N (a force-controlled grasp)
+    assert np.allclose(m.actuator_ctrlrange[gid], [-FINGER_OPEN, FINGER_OPEN])
+    assert np.allclose(m.actuator_forcerange[gid], [-70.0, 70.0])
 
 
 def test_fingers_are_coupled() -> None:
