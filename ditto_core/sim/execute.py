@@ -306,7 +306,9 @@ def execute_plan(
             f"the arm could not track the trajectory (error {follow_err:.2f} rad), blocked: {hit or 'no contact'}"
         )
     elif not held:
-        res.motion_reason = "the object slipped out of the hand during the trajectory" + (
+        # closing further: the object turned or slid between the pads (it may still arrive); no contact: it fell out
+        where = "in" if slip.why.startswith("fingers closed") else "out of"
+        res.motion_reason = f"the object slipped {where} the hand during the trajectory" + (
             "" if slip.lost_at is None else f" ({slip.why}, {slip.lost_at:.1f} s into it)"
         )
     else:
