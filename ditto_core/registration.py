@@ -28,6 +28,7 @@ whether the result is convincing; nothing is returned silently as a guess.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -108,6 +109,7 @@ class TableView:
             origin (3,) the foot of the camera centre on the plane: ``q = E^T (p - origin)``.
         gray, highpass: (H, W) float32 grey levels and their difference of Gaussians (illumination-robust).
         segments: the segments standing on the table (live view only; empty for a demo view).
+        lookup: (H * W, 3) float32 rows (depth, grey, high-pass) per pixel ``v * W + u`` (one gather per query).
     """
 
     rgb: np.ndarray
@@ -119,6 +121,14 @@ class TableView:
     gray: np.ndarray
     highpass: np.ndarray
     segments: list[Segment]
+    lookup: np.ndarray
+
+    @functools.cached_property
+    def cloud(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) camera-frame and (M, 3) plane-frame points of every valid-depth pixel, computed once per view
+        (the object and the secondary object are registered against the same live view)."""
+        pts, _ = lift_depth(self.depth, self.K)
+        return pts, _to_plane(self, pts)
 
 
 @dataclass(frozen=True)
@@ -201,7 +211,9 @@ def prepare_view(
         plane, segs = fit_table_plane(d, K, cfg.tabletop), []
     E, origin = _plane_frame(plane)
     gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-    return TableView(np.asarray(rgb), d, K, plane, E, origin, gray, _highpass(gray), segs)
+    hp = _highpass(gray)
+    lookup = np.stack([d, gray, hp], axis=-1).reshape(-1, 3).astype(np.float32)
+    return TableView(np.asarray(rgb), d, K, plane, E, origin, gray, hp, segs, lookup)
 
 
 def _yaw_shift(view_a: TableView, view_b: TableView, T: np.ndarray) -> tuple[float, np.ndarray]:
@@ -235,7 +247,6 @@ def _icp(
     (the demo saw sides the live camera may not). Every quantity is an (H, N) array (no per-hypothesis Python
     loop); one KD-tree query per iteration for all hypotheses."""
     yaw, shift = yaw.astype(np.float64).copy(), shift.astype(np.float64).copy()
-    H = yaw.shape[0]
     sx, sy, sz = src[:, 0][None], src[:, 1][None], src[:, 2][None]
     mx, my, mz = src_n[:, 0][None], src_n[:, 1][None], src_n[:, 2][None]
     dists = distances or cfg.icp_distances
@@ -252,24 +263,36 @@ def _icp(
         facing = (co * mx - si * my) * (eye[0] - qx) + (si * mx + co * my) * (eye[1] - qy) + mz * (eye[2] - qz) > 0
         ok = np.isfinite(d).reshape(qx.shape) & facing
         idx = np.where(np.isfinite(d), idx, 0).reshape(qx.shape)
-        nx, ny, nz = tgt_n[idx, 0], tgt_n[idx, 1], tgt_n[idx, 2]
-        ex, ey, ez = qx - tgt[idx, 0], qy - tgt[idx, 1], qz - tgt[idx, 2]
-        cnt = np.maximum(ok.sum(1), 1)
-        cx, cy = (qx * ok).sum(1) / cnt, (qy * ok).sum(1) / cnt
+        tn, tp = tgt_n[idx], tgt[idx]  # (H, N, 3)
+        nx, ny, nz = tn[..., 0], tn[..., 1], tn[..., 2]
+        ex, ey, ez = qx - tp[..., 0], qy - tp[..., 1], qz - tp[..., 2]
+        okf = ok.astype(np.float64)
+        cnt = np.maximum(okf.sum(1), 1.0)
+        cx, cy = (qx * okf).sum(1) / cnt, (qy * okf).sum(1) / cnt
         dx, dy = qx - cx[:, None], qy - cy[:, None]
         r = nx * ex + ny * ey + nz * ez
-        # residual Jacobian w.r.t. (yaw about the hypothesis centroid, shift x, shift y)
-        J = (ny * dx - nx * dy, nx, ny)
-        w = ok * np.minimum(1.0, 0.003 / np.maximum(np.abs(r), 1e-9))  # Huber, 3 mm
-        wp = 0.05 * ok  # a small point-to-point term keeps sliding along flat faces determined
-        Jp = ((-dy, dx), (np.ones_like(dx), 0.0), (0.0, np.ones_like(dx)))  # d(ex, ey)/d(params)
-        A = np.empty((H, 3, 3))
-        b = np.empty((H, 3))
-        for i in range(3):
-            b[:, i] = (w * J[i] * r).sum(1) + (wp * (Jp[i][0] * ex + Jp[i][1] * ey)).sum(1)
-            for j in range(i, 3):
-                a = (w * J[i] * J[j]).sum(1) + (wp * (Jp[i][0] * Jp[j][0] + Jp[i][1] * Jp[j][1])).sum(1)
-                A[:, i, j] = A[:, j, i] = a
+        # residual Jacobian w.r.t. (yaw about the hypothesis centroid, shift x, shift y): (ny dx - nx dy, nx, ny)
+        w = okf * np.minimum(1.0, 0.003 / np.maximum(np.abs(r), 1e-9))  # Huber, 3 mm
+        J = np.stack([ny * dx - nx * dy, nx, ny], axis=-1)  # (H, N, 3)
+        Jw = J * w[..., None]
+        A = np.einsum("hni,hnj->hij", Jw, J)
+        b = np.einsum("hni,hn->hi", Jw, r)
+        # a small point-to-point term (weight 0.05 per point) keeps sliding along flat faces determined:
+        # d(ex, ey)/d(yaw, tx, ty) = ((-dy, dx), (1, 0), (0, 1)); sums over the valid points
+        wp = 0.05 * okf
+        s_dx, s_dy = (wp * dx).sum(1), (wp * dy).sum(1)
+        s_ex, s_ey = (wp * ex).sum(1), (wp * ey).sum(1)
+        A[:, 0, 0] += (wp * (dx * dx + dy * dy)).sum(1)
+        A[:, 0, 1] -= s_dy
+        A[:, 1, 0] -= s_dy
+        A[:, 0, 2] += s_dx
+        A[:, 2, 0] += s_dx
+        s_w = wp.sum(1)
+        A[:, 1, 1] += s_w
+        A[:, 2, 2] += s_w
+        b[:, 0] += (wp * (dx * ey - dy * ex)).sum(1)
+        b[:, 1] += s_ex
+        b[:, 2] += s_ey
         A += 1e-6 * np.eye(3) * cnt[:, None, None]
         delta = -np.linalg.solve(A, b[..., None])[..., 0]
         delta[:, 0] = np.clip(delta[:, 0], -0.3, 0.3)
@@ -332,8 +355,7 @@ def register_on_table(
     if model is None:
         return None
     # live points standing on the table, plane frame
-    pts, _ = lift_depth(live.depth, live.K)
-    ql = _to_plane(live, pts)
+    ql = live.cloud[1]
     ql = ql[(ql[:, 2] > cfg.table_clearance) & (ql[:, 2] < model.height + 0.05)]
     centres = _candidates(model, live, cfg)
     seed_hyp = [_yaw_shift(demo, live, np.asarray(S, dtype=np.float64)) for S in seeds]
@@ -362,7 +384,7 @@ def register_on_table(
             tgt = tgt[rng.choice(tgt.shape[0], cfg.max_target_points, replace=False)]
         cam_pt = np.einsum("ij,nj->ni", live.E, tgt) + live.origin
         tgt_n = np.einsum("ji,nj->ni", live.E, _normals(cam_pt, np.zeros(3)))
-        tree = cKDTree(tgt)
+        tree = cKDTree(tgt, leafsize=32)
         y0 = [*yaws]
         s0 = [c - _rz(np.asarray(y))[:2, :2] @ src_c for y in yaws]
         for yaw, shift in seed_hyp:
@@ -446,8 +468,7 @@ def score_transform(
         return None
     T = np.asarray(T, dtype=np.float64)
     place = _to_plane(live, transform_points(T, model.cam.mean(axis=0, keepdims=True)))[0, :2]
-    pts, _ = lift_depth(live.depth, live.K)
-    ql = _to_plane(live, pts)
+    pts, ql = live.cloud
     sel = (ql[:, 2] > cfg.table_clearance + 0.004) & (ql[:, 2] < model.height + 0.05)
     sel &= np.linalg.norm(ql[:, :2] - place, axis=1) < model.radius + cfg.search_margin
     region = pts[sel]

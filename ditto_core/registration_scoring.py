@@ -79,9 +79,12 @@ def _model(view: TableView, mask: np.ndarray, cfg: RegistrationConfig, rng: np.r
     keep = q[:, 2] > cfg.table_clearance
     if keep.sum() >= 30:
         pts, uv, q = pts[keep], uv[keep], q[keep]
+    # a random subset in random order, so that every prefix (the ICP's points) is a random subset too
     if pts.shape[0] > cfg.max_source_points:
         sel = rng.choice(pts.shape[0], cfg.max_source_points, replace=False)
-        pts, uv, q = pts[sel], uv[sel], q[sel]
+    else:
+        sel = rng.permutation(pts.shape[0])
+    pts, uv, q = pts[sel], uv[sel], q[sel]
     n = _normals(pts, np.zeros(3)) if pts.shape[0] >= 12 else -pts / np.linalg.norm(pts, axis=1, keepdims=True)
     centre = np.median(q[:, :2], axis=0)
     radius = float(np.percentile(np.linalg.norm(q[:, :2] - centre, axis=1), 95))
@@ -176,13 +179,19 @@ def _distinct(a: _Scored, b: _Scored) -> bool:
 
 
 def _masked_ncc(a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """(B,) NCC of (B, N) values a and b over the (B, N) bool mask m (0 with fewer than 8 points)."""
+    """(B,) NCC of the (N,) model values a and the (B, N) values b over the (B, N) 0/1 float32 mask m (0 with
+    fewer than 8 points), from masked sums: cov = S_ab - S_a S_b / n, var_a = S_aa - S_a^2 / n, ... Both are
+    centred on a's mean first, so the float32 sums do not cancel."""
+    c = np.float32(a.mean())
+    a = (a - c).astype(np.float32)
+    mb = m * (b - c)
     cnt = m.sum(1)
-    c = np.maximum(cnt, 1)
-    ma, mb = (a * m).sum(1) / c, (b * m).sum(1) / c
-    da, db = (a - ma[:, None]) * m, (b - mb[:, None]) * m
-    den = np.sqrt((da * da).sum(1) * (db * db).sum(1))
-    return np.where((cnt >= 8) & (den > 1e-6), (da * db).sum(1) / np.maximum(den, 1e-9), 0.0)
+    n = np.maximum(cnt, 1.0)
+    s_a, s_aa = (m * a).sum(1), (m * (a * a)).sum(1)
+    s_b, s_bb, s_ab = mb.sum(1), (mb * mb).sum(1), (mb * a).sum(1)
+    cov = s_ab - s_a * s_b / n
+    den = np.sqrt(np.maximum(s_aa - s_a * s_a / n, 0.0) * np.maximum(s_bb - s_b * s_b / n, 0.0))
+    return np.where((cnt >= 8) & (den > 1e-6), cov / np.maximum(den, 1e-9), 0.0)
 
 
 def _photo_refine(
@@ -190,7 +199,11 @@ def _photo_refine(
     step: float, cfg: RegistrationConfig,
 ) -> tuple[float, np.ndarray]:  # fmt: skip
     """The best (yaw, shift) of a (2k+1)^2 x 7 grid of shifts (``step`` m) and yaws (about the object's
-    centre) around the given one, by fitness - violation_weight * violation + photometric_weight * NCC."""
+    centre) around the given one, by fitness - violation_weight * violation + photometric_weight * NCC.
+
+    Every grid point b moves the plane-frame model by ``q = Rz(yaw_b) P + (shift_b, 0)``, i.e. the live camera
+    sees ``p = M_b P + t_b`` with ``M_b = E Rz(yaw_b)``, ``t_b = E (shift_b, 0) + origin``; all (B, N) arrays
+    are float32 (B = 7 (2k+1)^2 grid points, N model points), the NCC sums float64."""
     k = cfg.refine_grid
     g = np.arange(-k, k + 1) * step
     dyaw = np.arange(-3, 4) * 0.02 * (step / cfg.refine_shift)
@@ -199,36 +212,42 @@ def _photo_refine(
     cen = _rz(np.asarray(yaw))[:2, :2] @ src_c + shift  # rotate about the object's centre
     c, s = np.cos(ys), np.sin(ys)
     shifts = np.stack([cen[0] - (c * src_c[0] - s * src_c[1]) + dx, cen[1] - (s * src_c[0] + c * src_c[1]) + dy], 1)
-    # plane-frame model -> live camera for every grid point at once
-    P = model.plane
-    qx = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1] + shifts[:, :1]
-    qy = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1] + shifts[:, 1:]
     E, o = live.E, live.origin
-    # camera coordinates (x, y, z) of every grid point's model points, (B, N) each (broadcasting, no einsum)
-    px, py, pz = (o[i] + E[i, 0] * qx + E[i, 1] * qy + E[i, 2] * P[None, :, 2] for i in range(3))
-    N = model.plane_normals
-    mx = c[:, None] * N[None, :, 0] - s[:, None] * N[None, :, 1]
-    my = s[:, None] * N[None, :, 0] + c[:, None] * N[None, :, 1]
-    facing = sum((E[i, 0] * mx + E[i, 1] * my + E[i, 2] * N[None, :, 2]) * -pp for i, pp in enumerate((px, py, pz)))
+    M = np.einsum("ij,bjk->bik", E, _rz(ys))  # (B, 3, 3)
+    t = shifts @ E[:, :2].T + o  # (B, 3)
+    P = model.plane.astype(np.float32)
+    Mf, tf = M.astype(np.float32), t.astype(np.float32)
+    # camera coordinates (B, N) by broadcasting (a BLAS product of these shapes is slow with several threads)
+    px, py, pz = (
+        Mf[:, i, 0:1] * P[None, :, 0]
+        + Mf[:, i, 1:2] * P[None, :, 1]
+        + (Mf[:, i, 2:3] * P[None, :, 2] + tf[:, i : i + 1])
+        for i in range(3)
+    )
+    # facing the live camera: n_cam . (-p) = -(N . P + N . M^T t) (rotations keep dot products)
+    Nrm = model.plane_normals.astype(np.float32)
+    Mt = np.einsum("bji,bj->bi", Mf, tf)
+    facing = (Nrm * P).sum(1)[None] + sum(Mt[:, i : i + 1] * Nrm[None, :, i] for i in range(3))
+    facing = -facing
     K = live.K
     h, w = live.depth.shape
     with np.errstate(invalid="ignore", divide="ignore"):
-        u = K.fx * px / pz + K.cx
-        v = K.fy * py / pz + K.cy
+        inv = np.float32(1.0) / pz
+        u = np.float32(K.fx) * px * inv + np.float32(K.cx)
+        v = np.float32(K.fy) * py * inv + np.float32(K.cy)
         inside = (pz > 0) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-    ui = np.where(inside, np.rint(u), 0).astype(np.int64)
-    vi = np.where(inside, np.rint(v), 0).astype(np.int64)
-    z = live.depth[vi, ui]
+    flat = np.where(inside, np.rint(v).astype(np.int64) * w + np.rint(u).astype(np.int64), 0)
+    look = live.lookup[flat]  # (B, N, 3): depth, grey, high-pass
+    z = look[..., 0]
     front = inside & np.isfinite(z) & (facing > 0)
-    tol = cfg.consistency + cfg.consistency_z2 * pz**2
+    tol = np.float32(cfg.consistency) + np.float32(cfg.consistency_z2) * pz * pz
     with np.errstate(invalid="ignore"):
         dz = pz - z
         cons = front & (np.abs(dz) < tol)
         viol = front & (dz < -tol)
     nf = np.maximum(front.sum(1), 1)
-    gray = np.broadcast_to(model.gray[None], cons.shape)
-    hp = np.broadcast_to(model.highpass[None], cons.shape)
-    photo = 0.5 * (_masked_ncc(gray, live.gray[vi, ui], cons) + _masked_ncc(hp, live.highpass[vi, ui], cons))
+    m = cons.astype(np.float32)
+    photo = 0.5 * (_masked_ncc(model.gray, look[..., 1], m) + _masked_ncc(model.highpass, look[..., 2], m))
     obj = cons.sum(1) / nf - cfg.violation_weight * viol.sum(1) / nf + cfg.photometric_weight * photo
     i = int(np.argmax(obj))
     return float(ys[i]), shifts[i]

@@ -78,6 +78,11 @@ class ExtractConfig:
     # A step that fails or is weak is re-estimated through the recording's intermediate frames (split in two,
     # recursively, down to consecutive frames): fast motions and momentary occlusions between sampled frames.
     subdivide: bool = True
+    # A step whose correspondences cover less than this fraction of the tracked region's pixels in frame a
+    # (the flow held on a small patch only, e.g. a paper roll turning 0.45 rad between two sampled frames:
+    # 380 of 17 511 pixels, the fit 0.40 rad off) is re-estimated through the intermediate frames as well; the
+    # re-tracked motion replaces it only when it is not weak (otherwise the direct, refined estimate stays).
+    min_flow_coverage: float = 0.05
     # An object showing fewer pixels than this (hidden in the hand) is tracked together with the hand mask
     # of the same frame (the grasping hand moves rigidly with the object between t_start and t_stop), with a
     # warning; 0 disables this.
@@ -258,6 +263,7 @@ def extract_trajectory(
         return cache[i]
 
     proxied: set[int] = set()
+    sparse: set[tuple[int, int, bool]] = set()  # (fa, fb, with_hand) steps under min_flow_coverage
 
     def object_mask(i: int, with_hand: bool = False) -> np.ndarray | None:
         m, hand = tracking_mask(recording, i, cfg.min_object_pixels)
@@ -308,6 +314,8 @@ def extract_trajectory(
         timings["fit"] += tt["fit"]
         M = fit.T_b_a
         ratio = fit.num_inliers / max(1, n_corr)
+        if n_corr < cfg.min_flow_coverage * int(mask_a.sum()):
+            sparse.add((fa, fb, with_hand))
         weak = fit.num_inliers < cfg.min_inliers or ratio < cfg.min_inlier_ratio
         if cfg.refine and mask_b is not None and not weak:
             # weak estimates are re-tracked (subdivided, with the hand) and mostly replaced: not refined
@@ -357,7 +365,8 @@ def extract_trajectory(
     def tracked(fa: int, fb: int, seed: int, depth: int, hand: bool) -> tuple[np.ndarray, StepMetrics] | str:
         """The step, re-estimated through intermediate frames when the direct estimate fails or is weak."""
         res = direct(fa, fb, seed, hand)
-        if not isinstance(res, str) and not res[1].weak:
+        thin = (fa, fb, hand) in sparse
+        if not isinstance(res, str) and not res[1].weak and not thin:
             return res
         g = middle(fa, fb) if cfg.subdivide and depth < 6 else None
         if g is None:
@@ -375,7 +384,7 @@ def extract_trajectory(
             weak=s1.weak or s2.weak,
             via=[*s1.via, g, *s2.via],
         )
-        if isinstance(res, str) or not sub.weak or sub.inlier_ratio > res[1].inlier_ratio:
+        if isinstance(res, str) or not sub.weak or (res[1].weak and sub.inlier_ratio > res[1].inlier_ratio):
             return M2 @ M1, sub
         return res
 
