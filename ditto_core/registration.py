@@ -45,6 +45,7 @@ from ditto_core.registration_scoring import (
     _photo_refine,
     _rz,
     _score,
+    _score_batch,
     _Scored,
     _to_plane,
 )
@@ -398,14 +399,16 @@ def register_on_table(
         region = tgt[tgt[:, 2] > cfg.table_clearance + 0.004][: cfg.coverage_points]
         region_cam = np.einsum("ij,nj->ni", live.E, region) + live.origin
         seen: set[tuple[int, int, int]] = set()
-        for y, s in zip(yaw_r, shift_r, strict=True):
+        keep = []
+        for i, (y, s) in enumerate(zip(yaw_r, shift_r, strict=True)):
             key = (int(np.round(((y + np.pi) % (2 * np.pi)) / 0.05)), *(int(v) for v in np.round(s / 0.004)))
             if key in seen:  # hypotheses that converged to the same pose are scored once
                 continue
             seen.add(key)  # type: ignore[arg-type]
-            T = _camera_transform(demo, live, float(y), s)
-            sc = _score(model, demo, live, T, float(y), region_cam, pairs, cfg)
-            scored.append(dataclasses.replace(sc, shift=s, candidate=len(contexts)))
+            keep.append(i)
+        Ts = np.stack([_camera_transform(demo, live, float(yaw_r[i]), shift_r[i]) for i in keep])
+        for i, sc in zip(keep, _score_batch(model, live, Ts, yaw_r[keep], region_cam, pairs, cfg), strict=True):
+            scored.append(dataclasses.replace(sc, shift=shift_r[i], candidate=len(contexts)))
         contexts.append((tree, tgt, tgt_n, region_cam))
     if not scored:
         return None

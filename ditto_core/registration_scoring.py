@@ -172,6 +172,83 @@ def _score(
                    rotation_angle(T), place, yaw)  # fmt: skip
 
 
+def _ncc_rows(a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(H,) NCC per row of the (N,) model values a and (H, N) values b over the (H, N) bool mask m, float64,
+    mean-centred per row as :func:`_ncc` (0 with fewer than 8 points or no variance)."""
+    cnt = m.sum(1)
+    c = np.maximum(cnt, 1)
+    ma, mb = (a[None] * m).sum(1) / c, (b * m).sum(1) / c
+    da, db = (a[None] - ma[:, None]) * m, (b - mb[:, None]) * m
+    den = np.sqrt((da * da).sum(1) * (db * db).sum(1))
+    return np.where((cnt >= 8) & (den > 1e-6), (da * db).sum(1) / np.maximum(den, 1e-9), 0.0)
+
+
+def _score_batch(
+    model: _Model, live: TableView, Ts: np.ndarray, yaws: np.ndarray, target: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray] | None, cfg: RegistrationConfig,
+) -> list[_Scored]:  # fmt: skip
+    """:func:`_score` of H hypotheses ``Ts`` (H, 4, 4) at once: the projections as (H, N) arrays, the coverage
+    from one KD-tree over every hypothesis' moved points (a 4th coordinate, 10 m per hypothesis, keeps the
+    hypotheses apart: a neighbour within 1 cm is always of the same hypothesis)."""
+    from scipy.spatial import cKDTree
+
+    H = Ts.shape[0]
+    R, t = Ts[:, :3, :3], Ts[:, :3, 3]
+    p = np.einsum("hij,nj->hni", R, model.cam) + t[:, None]  # (H, N, 3)
+    n = np.einsum("hij,nj->hni", R, model.normals)
+    h, w = live.depth.shape
+    K = live.K
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z_pos = np.where(p[..., 2] > 0, p[..., 2], np.nan)
+        u = K.fx * p[..., 0] / z_pos + K.cx
+        v = K.fy * p[..., 1] / z_pos + K.cy
+        inside = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    ui = np.where(inside, np.rint(np.where(inside, u, 0.0)), 0).astype(np.int64)
+    vi = np.where(inside, np.rint(np.where(inside, v, 0.0)), 0).astype(np.int64)
+    z = np.where(inside, live.depth[vi, ui], np.nan)
+    front = inside & np.isfinite(z) & (np.einsum("hni,hni->hn", n, -p) > 0)
+    tol = cfg.consistency + cfg.consistency_z2 * p[..., 2] ** 2
+    dz = p[..., 2] - z
+    with np.errstate(invalid="ignore"):
+        cons = front & (np.abs(dz) < tol)
+        viol = front & (dz < -tol)
+    nf = np.maximum(front.sum(1), 1)
+    fitness, violation = cons.sum(1) / nf, viol.sum(1) / nf
+    photo = 0.5 * (
+        _ncc_rows(model.gray.astype(np.float64), live.gray[vi, ui].astype(np.float64), cons)
+        + _ncc_rows(model.highpass.astype(np.float64), live.highpass[vi, ui].astype(np.float64), cons)
+    )
+    photo = np.where(cons.sum(1) >= 8, photo, 0.0)
+    coverage = np.zeros(H)
+    if target.shape[0]:
+        lift = 10.0 * np.arange(H, dtype=np.float64)
+        pts4 = np.concatenate([p.reshape(-1, 3), np.repeat(lift, p.shape[1])[:, None]], axis=1)
+        q4 = np.concatenate([np.tile(target, (H, 1)), np.repeat(lift, target.shape[0])[:, None]], axis=1)
+        d, _ = cKDTree(pts4).query(q4, k=1, distance_upper_bound=0.01)
+        coverage = np.isfinite(d).reshape(H, target.shape[0]).mean(1)
+    feats = np.zeros(H, dtype=np.int64)
+    if pairs is not None and pairs[0].shape[0]:
+        moved = np.einsum("hij,nj->hni", R, pairs[0]) + t[:, None]
+        feats = (np.linalg.norm(moved - pairs[1][None], axis=2) < 0.01).sum(1)
+    score = (
+        fitness - cfg.violation_weight * violation + cfg.coverage_weight * coverage
+        + cfg.photometric_weight * photo + cfg.feature_weight * np.minimum(1.0, feats / 12.0)
+    )  # fmt: skip
+    centre = model.cam.mean(axis=0)
+    out = []
+    for i in range(H):
+        c = cons[i]
+        box = None
+        if c.any():
+            box = [int(np.floor(u[i, c].min())), int(np.floor(v[i, c].min())),
+                   int(np.ceil(u[i, c].max())) + 1, int(np.ceil(v[i, c].max())) + 1]  # fmt: skip
+        rmse = float(np.sqrt(np.mean(dz[i, c] ** 2))) if c.any() else float("nan")
+        out.append(_Scored(Ts[i], float(fitness[i]), float(violation[i]), float(coverage[i]), float(photo[i]),
+                           int(feats[i]), float(score[i]), c, rmse, box, rotation_angle(Ts[i]),
+                           R[i] @ centre + t[i], float(yaws[i])))  # fmt: skip
+    return out
+
+
 def _distinct(a: _Scored, b: _Scored) -> bool:
     """Two hypotheses at different places (> 2 cm) or yaws (> 30 deg)."""
     dyaw = abs((a.yaw - b.yaw + np.pi) % (2 * np.pi) - np.pi)

@@ -207,3 +207,24 @@ def test_icp_refinement_option_keeps_steps_accurate() -> None:
         fa, fb = doc.frames[k], doc.frames[k + 1]
         et, er = _err(np.asarray(doc.motions[k]), _true_step(seq, fa, fb), P[k][:3, 3])
         assert et < 0.003 and er < 0.02, f"step {k}: {et * 1000:.2f} mm, {er:.4f} rad"
+
+
+def test_sparse_flow_is_retracked_through_intermediate_frames() -> None:
+    """A step whose correspondences cover less than min_flow_coverage of the object's pixels (here: a matcher
+    keeping 150 pairs; enough inliers, so not weak) is re-estimated through the intermediate frames; with the
+    check off it stays a direct step."""
+    seq = _small_sequence()
+    few = _Few(get_method("dis"), 150)
+    mask_px = int(seq.recording.require_mask(MaskKind.OBJECT, 2).sum())
+    assert 0.2 * mask_px > 150  # the test's premise: 150 pairs are under 20 % of the object
+    on = extract_trajectory(seq.recording, ExtractConfig(frames=3, min_flow_coverage=0.2), matcher=few)
+    off = extract_trajectory(seq.recording, ExtractConfig(frames=3, min_flow_coverage=0.0), matcher=few)
+    assert on.frames == off.frames == [2, 4, 6]
+    assert [s.via for s in on.steps] == [[3], [5]] and not any(s.weak for s in on.steps)
+    assert sum("was tracked through frames" in w for w in on.warnings) == 2
+    assert [s.via for s in off.steps] == [[], []]
+    # the re-tracked steps chain the sub-steps' motions: still the true motion
+    P = on.poses()
+    for k, (fa, fb) in enumerate([(2, 4), (4, 6)]):
+        et, er = _err(P[k + 1] @ np.linalg.inv(P[k]), _true_step(seq, fa, fb), P[k][:3, 3])
+        assert et < 0.003 and er < 0.02, (k, et, er)

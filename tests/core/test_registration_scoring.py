@@ -8,6 +8,7 @@ import pytest
 from ditto_core.recording import MaskKind
 from ditto_core.registration import RegistrationConfig, _yaw_shift, prepare_view
 from ditto_core.registration_scoring import _masked_ncc, _model, _photo_refine
+from ditto_core.rigid import transform_points
 from ditto_core.synthetic import SyntheticConfig, SyntheticSequence, make_live_scene, make_sequence
 
 
@@ -53,7 +54,7 @@ def test_table_view_lookup_rows(seq: SyntheticSequence) -> None:
 
 def test_small_model_is_in_random_order(seq: SyntheticSequence) -> None:
     """With fewer points than max_source_points the model keeps them all, shuffled, so that the ICP's prefix
-    subsets (icp_source_points, icp_coarse_points) cover the whole object, not its top rows."""
+    subset (icp_source_points) covers the whole object, not its top rows."""
     rec = seq.recording
     v = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
     mask = rec.require_mask(MaskKind.OBJECT, 0)
@@ -61,10 +62,10 @@ def test_small_model_is_in_random_order(seq: SyntheticSequence) -> None:
     model = _model(v, mask, cfg, np.random.default_rng(0))
     assert model is not None
     n_all = model.cam.shape[0]
-    assert n_all > 300
-    # the first 100 points span (almost) the object's full height in the image, as a random subset does
+    assert n_all > 2 * RegistrationConfig().icp_source_points
+    # the ICP's first icp_source_points points span (almost) the object's full height, as a random subset does
     rows = model.cam[:, 1] / model.cam[:, 2]
-    head = rows[: RegistrationConfig().icp_coarse_points]
+    head = rows[: RegistrationConfig().icp_source_points]
     assert np.ptp(head) > 0.8 * np.ptp(rows)
     # and the model is a permutation of the same points (nothing lost)
     full = _model(v, mask, cfg, np.random.default_rng(5))
@@ -93,3 +94,36 @@ def test_photo_refine_returns_to_the_true_pose(seq: SyntheticSequence) -> None:
     at = np.array([[c, -s], [s, c]]) @ src_c + sh
     at_t = np.array([[ct, -st], [st, ct]]) @ src_c + shift_t
     assert abs(y - yaw_t) < 0.01 and np.linalg.norm(at - at_t) < 0.0015, (y - yaw_t, at - at_t)
+
+
+def test_batched_scores_equal_the_single_scores(seq: SyntheticSequence) -> None:
+    """_score_batch (all ICP results of a candidate at once) gives _score's numbers for every hypothesis."""
+    from ditto_core.registration import _camera_transform
+    from ditto_core.registration_scoring import _score, _score_batch
+
+    rec = seq.recording
+    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7)
+    dv = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
+    lv = prepare_view(live.recording.rgb(0), live.recording.depth(0), live.recording.intrinsics, segments=False)
+    cfg = RegistrationConfig()
+    model = _model(dv, rec.require_mask(MaskKind.OBJECT, 0), cfg, np.random.default_rng(0))
+    assert model is not None
+    yaw_t, shift_t = _yaw_shift(dv, lv, live.T_live_demo_object)
+    rng = np.random.default_rng(2)
+    yaws = np.concatenate([[yaw_t], yaw_t + rng.uniform(-3, 3, 7)])
+    shifts = np.concatenate([shift_t[None], shift_t + rng.uniform(-0.03, 0.03, (7, 2))])
+    Ts = np.stack([_camera_transform(dv, lv, float(y), s) for y, s in zip(yaws, shifts, strict=True)])
+    target = transform_points(live.T_live_demo_object, model.cam[:300])  # live points the object should cover
+    pairs = (model.cam[:40], transform_points(live.T_live_demo_object, model.cam[:40]))
+    batch = _score_batch(model, lv, Ts, yaws, target, pairs, cfg)
+    for T, y, b in zip(Ts, yaws, batch, strict=True):
+        s = _score(model, dv, lv, T, float(y), target, pairs, cfg)
+        for f in ("fitness", "violation", "coverage", "rotation", "yaw"):
+            assert abs(getattr(s, f) - getattr(b, f)) < 1e-9, f
+        # _score's NCC runs in the images' float32, the batch in float64
+        assert abs(s.photometric - b.photometric) < 1e-6 and abs(s.score - b.score) < 1e-6
+        assert s.features == b.features and s.box == b.box
+        assert np.array_equal(s.inliers, b.inliers) and np.allclose(s.place, b.place, atol=1e-12)
+        assert (np.isnan(s.rmse) and np.isnan(b.rmse)) or abs(s.rmse - b.rmse) < 1e-12
+    # the true pose scores best, with everything agreeing
+    assert int(np.argmax([b.score for b in batch])) == 0 and batch[0].features == 40 and batch[0].coverage > 0.9
