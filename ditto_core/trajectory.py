@@ -79,7 +79,7 @@ class ExtractConfig:
     # recursively, down to consecutive frames): fast motions and momentary occlusions between sampled frames.
     subdivide: bool = True
     # A step whose correspondences cover less than this fraction of the tracked region's pixels in frame a
-    # (the flow held on a small patch only, e.g. a paper roll turning 0.45 rad between two sampled frames:
+    # (the flow held on a small patch only, e.g. the 11 cm paper roll turning 0.45 rad between sampled frames:
     # 380 of 17 511 pixels, the fit 0.40 rad off) is re-estimated through the intermediate frames as well; the
     # re-tracked motion replaces it only when it is not weak (otherwise the direct, refined estimate stays).
     min_flow_coverage: float = 0.05
