@@ -25,7 +25,16 @@ from ditto_core.recording import Recording
 from ditto_core.segment.config import PartConfig, SegmentConfig
 from ditto_core.segment.track import Track, make_track, subsample
 
-__all__ = ["PartSplit", "part_votes", "refine_motion", "split_parts", "apply_split", "refine_poses"]
+__all__ = [
+    "PartSplit",
+    "part_votes",
+    "part_labels",
+    "fill_nearest",
+    "refine_motion",
+    "split_parts",
+    "apply_split",
+    "refine_poses",
+]
 
 
 @dataclass(frozen=True)
@@ -76,6 +85,17 @@ def part_votes(
                 good &= np.abs(z - Q[idx, 2]) < tolerance + 0.02 * Q[idx, 2] ** 2
             votes[idx[good]] += 1
     return s_votes, m_votes
+
+
+def part_labels(s_votes: np.ndarray, m_votes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(static, moving) (N,) bool labels from :func:`part_votes`; points with no vote get neither.
+
+    A tie is no evidence of motion: a surface the part slides along (the carcass top above a pulled
+    drawer) agrees with both hypotheses in every frame, so it is static; the manipulated part is what
+    demonstrably moves. Whether a segment has a carcass at all is decided on the strictly static votes
+    (:func:`split_parts`): a rigid object sliding along its own surface ties too.
+    """
+    return (s_votes >= m_votes) & (s_votes > 0), m_votes > s_votes
 
 
 def _static_consistent(points: np.ndarray, depth: np.ndarray, K: Intrinsics, tolerance: float) -> np.ndarray:
@@ -184,22 +204,43 @@ def split_parts(
         K,
         cfg.depth_tolerance,
     )
-    static = (s_votes > m_votes) & (s_votes > 0)
-    moving = m_votes > s_votes
-    if static.mean() < cfg.min_fraction or moving.mean() < cfg.min_fraction:
-        return None
-    ms, mm = np.zeros(depth0.shape, dtype=bool), np.zeros(depth0.shape, dtype=bool)
-    ms[vs[static], us[static]] = True
-    mm[vs[moving], us[moving]] = True
-    # pixels that voted for neither (hidden in every test frame) join the part around them
+    static, moving = part_labels(s_votes, m_votes)
+    strict = static & (s_votes > m_votes)  # static with evidence against the motion, not only a tie
+
+    def image(sel: np.ndarray) -> np.ndarray:
+        m = np.zeros(depth0.shape, dtype=bool)
+        m[vs[sel], us[sel]] = True
+        return m
+
     k = np.ones((5, 5), np.uint8)
-    mm = cv2.morphologyEx(mm.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool) & obj.mask0 & ~ms
-    ms = cv2.morphologyEx(ms.astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~mm
-    # scattered static votes (the table seen through a ring's hole, noise) are no carcass
     area = float(obj.mask0.sum())
+    # whether there is a carcass at all: on the strict votes (a rigid object sliding along its own surface,
+    # a roll moved along its axis, ties too); scattered static votes (the table seen through a ring's hole,
+    # noise) are no carcass
+    if strict.mean() < cfg.min_fraction or moving.mean() < cfg.min_fraction:
+        return None
+    mm = cv2.morphologyEx(image(moving).astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool) & obj.mask0
+    ms = cv2.morphologyEx(image(strict).astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~mm
     if ms.sum() < cfg.min_fraction * area or mm.sum() < cfg.min_fraction * area:
         return None
+    # the labels: ties are static; pixels that voted for neither (hidden by the arm in every test frame)
+    # join the nearer part in the image
+    ms = cv2.morphologyEx(image(static).astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0
+    mm = cv2.morphologyEx(image(moving).astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~ms
+    mm, ms = fill_nearest(obj.mask0, mm, ms)
     return PartSplit(moving=mm, static=ms, frames=frames)
+
+
+def fill_nearest(region: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Give every pixel of ``region`` (H, W) bool in neither ``a`` nor ``b`` to the nearer of the two (image px)."""
+    from scipy.ndimage import distance_transform_edt
+
+    rest = region & ~a & ~b
+    if not rest.any() or not a.any() or not b.any():
+        return a, b
+    da = distance_transform_edt(~a)
+    db = distance_transform_edt(~b)
+    return a | (rest & (da <= db)), b | (rest & (db < da))
 
 
 def refine_poses(obj: Track, recording: Recording, cfg: PartConfig, rng: np.random.Generator) -> int:

@@ -28,7 +28,14 @@ from ditto_core.segment.articulated import apply_split, refine_poses, split_part
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector
 from ditto_core.segment.prompts import Prompt, refine_mask
-from ditto_core.segment.propagate import color_veto, complete_edges, grow_mask, render_points, visible_mask
+from ditto_core.segment.propagate import (
+    color_reclaim,
+    color_veto,
+    complete_edges,
+    grow_mask,
+    render_points,
+    visible_mask,
+)
 from ditto_core.segment.report import FrameReport, SegmentationReport, SegmentationResult
 from ditto_core.segment.secondary import SecondaryPick, pick_secondary
 from ditto_core.segment.tabletop import plane_heights, segment_tabletop
@@ -37,6 +44,7 @@ from ditto_core.segment.track import (
     Track,
     above_table,
     choose_object,
+    dilate_mask,
     drop_hand_steps,
     grow_to_table,
     hidden_mask,
@@ -45,6 +53,7 @@ from ditto_core.segment.track import (
     on_surface,
     static_mask,
     subsample,
+    touching,
     track_video,
 )
 
@@ -216,8 +225,18 @@ def segment_recording(
                 # fingers lie in front of the surface, and skin on a blue mug is not the mug's colour
                 surf = on_surface(sil, zb, depth, hm, cfg.reclaim_tolerance)
                 reclaim |= surf & ~color_veto(rgb_t, surf, obj.colors, hand_colors)
+                # ... and clearly object-coloured blobs of the hand mask near the object, wherever the track is
+                # (a ball showing between the fingers of the fist that carries it: the hand-carried track lags)
+                near = dilate_mask(sil | om, cfg.reclaim_radius)
+                reclaim |= color_reclaim(rgb_t, hm & near & ~om, obj.colors, hand_colors)
                 om = (om & ~vetoed) | reclaim
                 hm = (hm | vetoed) & ~reclaim
+                # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
+                # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees)
+                free = above_table(heights, depth, cfg) & near & ~om & ~hm
+                if other is not None:
+                    free &= ~other
+                om |= touching(color_reclaim(rgb_t, free, obj.colors, hand_colors), om)
             sm = None
             if sec is not None:
                 if sec.source == "last-frame":

@@ -35,6 +35,7 @@ __all__ = [
     "complete_edges",
     "ColorModel",
     "color_veto",
+    "color_reclaim",
 ]
 
 
@@ -390,3 +391,30 @@ def color_veto(rgb: np.ndarray, mask: np.ndarray, own: ColorModel, other: ColorM
     idx = ColorModel.index(rgb[mask])
     out[mask] = other.likelihood(idx) > ratio * own.likelihood(idx)
     return out
+
+
+def color_reclaim(
+    rgb: np.ndarray,
+    candidates: np.ndarray,
+    own: ColorModel,
+    other: ColorModel,
+    *,
+    ratio: float = 4.0,
+    min_area: int = 20,
+) -> np.ndarray:
+    """(H, W) bool pixels of ``candidates`` that are clearly ``own``-coloured, in blobs of ``min_area`` px or more.
+
+    The object pixels a (dilated) hand mask swallowed: a yellow ball showing between the fingers, the
+    part of a mug outside the fist. A pixel counts when its colour is ``ratio`` times likelier under
+    ``own`` (the object's frame-0 colours) than under ``other`` (the hand's); a 3x3 opening and the
+    minimal blob size drop isolated pixels of a hand-coloured object. Empty when either model is still
+    nearly empty (< 50 samples).
+    """
+    m = color_veto(rgb, candidates, other, own, ratio)
+    if not m.any():
+        return m
+    m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    keep = np.zeros(n, dtype=bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
+    return keep[lab]

@@ -24,6 +24,7 @@ from ditto_core.segment.hands import HandDetector, HandResult, HandSource
 from ditto_core.segment.propagate import (
     ColorModel,
     DenseFlow,
+    color_reclaim,
     color_veto,
     correspondences_3d,
     grow_mask,
@@ -52,6 +53,8 @@ __all__ = [
     "on_surface",
     "drop_hand_steps",
     "choose_object",
+    "dilate_mask",
+    "touching",
 ]
 
 
@@ -81,6 +84,24 @@ class Track:
         T = self.poses[t]
         p = self.model if which == "model" else self.sample
         return p @ T[:3, :3].T + T[:3, 3]
+
+
+def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
+    """(H, W) bool ``mask`` dilated by a disc of radius ``r`` px."""
+    if r <= 0 or not mask.any():
+        return mask
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    return cv2.dilate(mask.astype(np.uint8), k).astype(bool)
+
+
+def touching(regions: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The 8-connected blobs of ``regions`` (H, W) bool that touch ``mask`` (overlap it or lie next to it)."""
+    if not regions.any() or not mask.any():
+        return np.zeros_like(regions)
+    n, lab = cv2.connectedComponents(regions.astype(np.uint8), connectivity=8)
+    ring = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    hit = np.unique(lab[ring & regions])
+    return np.isin(lab, hit[hit > 0])
 
 
 def subsample(p: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -400,6 +421,20 @@ def track_video(
             rendered.append((sil, zb, veto))
             agree |= ag & ~veto
         hand = detector.detect(rgb, depth, rgb0=rgb0, depth0=depth0, object_mask=agree)
+        # object-coloured blobs of the hand mask next to a touched object are that object (a ball between
+        # the fingers): its own pixels to track, not the hand's
+        taken: list[np.ndarray | None] = []
+        for tr, (sil, _zb, _veto) in zip(tracks, rendered, strict=True):
+            d_last = np.nan_to_num(tr.hand_distance[-1], nan=np.inf) if tr.hand_distance else np.inf
+            rec = None
+            if hand.present and d_last < cfg.contact_distance:
+                near = dilate_mask(sil | tr.vis, cfg.reclaim_radius)
+                rec = color_reclaim(rgb, hand.mask & near, tr.colors, hand_colors)
+                rec = rec if rec.any() else None
+            taken.append(rec)
+        for rec in taken:
+            if rec is not None:
+                hand = replace(hand, mask=hand.mask & ~rec)
         far = ~cv2.dilate(agree.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
         hand_colors.add(rgb, hand.mask & far)
         hands.append(np.packbits(hand.mask))
@@ -409,6 +444,7 @@ def track_video(
         region = above_table(plane_heights(depth, K, plane), depth, cfg) & ~hand.mask
         edges = depth_edges(depth, cfg.propagate.grow_edge)
         seeds = [visible_mask(sil, zb, depth, hand.mask | veto, cfg.propagate) for sil, zb, veto in rendered]
+        seeds = [sd if rec is None else sd | rec for sd, rec in zip(seeds, taken, strict=True)]
         for i, (tr, (_sil, _zb, veto)) in enumerate(zip(tracks, rendered, strict=True)):
             others = np.zeros(depth.shape, dtype=bool)
             for j, sd in enumerate(seeds):

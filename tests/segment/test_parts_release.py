@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels
-from ditto_core.segment.articulated import part_votes, refine_motion
+from ditto_core.segment.articulated import fill_nearest, part_labels, part_votes, refine_motion
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.propagate import PropagateConfig, render_points, split_static
 from ditto_core.segment.timing import estimate_time_steps
@@ -168,3 +168,47 @@ def test_hidden_mask_moves_the_last_visible_pixels_behind_the_hand() -> None:
     depth[:, 80:] = 0.9  # ... except the right half: background
     m_d = hidden_mask(tr, 1, good, 2, hand, K, cfg, held=True, depth=depth)
     assert m_d is not None and m_d.any() and not m_d[:, 80:].any() and m_d[:, 70:80].any()
+
+
+def test_a_surface_the_drawer_slides_along_stays_with_the_carcass() -> None:
+    # seen from above at 45 deg: the carcass top (plane through c spanned by x and the pull direction d,
+    # 40 cm deep) and the drawer front below its rim (normal d, facing the camera); the drawer is pulled
+    # 8 cm along d. Moved with the drawer, a point of the top still lies on the top: both hypotheses agree
+    # (a tie), which is no evidence of motion, so the top is static; the front is moving.
+    rng = np.random.default_rng(1)
+    c = np.array([0.0, 0.0, 1.0])
+    x, d = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.5, -0.5]) * np.sqrt(2)
+    n = np.cross(x, d)
+    s_top, r_top = rng.uniform(0.0, 0.4, 40000), rng.uniform(-0.2, 0.2, 40000)
+    top = c - s_top[:, None] * d + r_top[:, None] * x
+    front = c + rng.uniform(-0.2, 0.2, (20000, 1)) * x + rng.uniform(0.0, 0.2, (20000, 1)) * n
+    M = _translation(0.08 * d)
+    _, zb = render_points(np.vstack([top, front + M[:3, 3]]), K, close=3)
+    zb[~np.isfinite(zb)] = np.nan
+    P = np.vstack([top, front])
+    s, m = part_votes(P, [M], [zb], [np.zeros(zb.shape, bool)], K, tolerance=0.01)
+    static, moving = part_labels(s, m)
+    is_top = np.arange(P.shape[0]) < top.shape[0]
+    deep = np.zeros(P.shape[0], bool)
+    deep[: top.shape[0]] = (s_top > 0.12) & (np.abs(r_top) < 0.15)  # away from the rim and the sides
+    assert static[deep].mean() > 0.9 and moving[deep].mean() < 0.05
+    assert moving[~is_top].mean() > 0.9
+    # a point with no vote (hidden in every frame) is neither
+    st, mv = part_labels(np.array([0, 2, 1]), np.array([0, 1, 3]))
+    assert st.tolist() == [False, True, False] and mv.tolist() == [False, False, True]
+
+
+def test_pixels_hidden_in_every_test_frame_join_the_nearer_part() -> None:
+    region = np.zeros((40, 60), bool)
+    region[5:35, 5:55] = True
+    a = np.zeros_like(region)
+    a[5:35, 5:15] = True  # the labelled drawer pixels (left)
+    b = np.zeros_like(region)
+    b[5:35, 45:55] = True  # the labelled carcass pixels (right); columns 15..44 were hidden by the arm
+    fa, fb = fill_nearest(region, a, b)
+    assert not (fa & fb).any() and ((fa | fb) == region).all()
+    assert fa[5:35, 15:29].all() and fb[5:35, 31:45].all()
+    assert (fa & a).sum() == a.sum() and (fb & b).sum() == b.sum()
+    # nothing labelled on one side: nothing is invented
+    fa2, fb2 = fill_nearest(region, a, np.zeros_like(region))
+    assert (fa2 == a).all() and not fb2.any()

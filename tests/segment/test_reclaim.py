@@ -1,0 +1,57 @@
+"""Object pixels the hand mask swallowed: colour reclaim of blobs next to the object, blob adjacency."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ditto_core.segment.propagate import ColorModel, color_reclaim
+from ditto_core.segment.track import dilate_mask, touching
+
+SKIN = (222, 173, 143)
+BALL = (190, 210, 40)  # a yellow-green tennis ball
+TABLE = (120, 80, 50)
+
+
+def _models() -> tuple[ColorModel, ColorModel]:
+    rng = np.random.default_rng(0)
+    obj, hand = ColorModel(), ColorModel()
+    ball = np.clip(np.array(BALL) + rng.normal(0, 6, (40, 40, 3)), 0, 255).astype(np.uint8)
+    skin = np.clip(np.array(SKIN) + rng.normal(0, 6, (60, 60, 3)), 0, 255).astype(np.uint8)
+    obj.add(ball, np.ones((40, 40), bool))
+    hand.add(skin, np.ones((60, 60), bool))
+    return obj, hand
+
+
+def test_object_coloured_blob_inside_the_hand_mask_is_reclaimed() -> None:
+    obj, hand = _models()
+    rgb = np.zeros((80, 100, 3), np.uint8)
+    rgb[:] = TABLE
+    rgb[10:70, 20:90] = SKIN  # the fist ...
+    rgb[30:45, 30:48] = BALL  # ... with the ball showing between the fingers
+    rgb[60, 80] = BALL  # one stray ball-coloured pixel (noise): no blob
+    hand_mask = np.zeros((80, 100), bool)
+    hand_mask[8:72, 18:92] = True  # the dilated hand mask also covers some table
+    got = color_reclaim(rgb, hand_mask, obj, hand)
+    ball = np.zeros_like(hand_mask)
+    ball[30:45, 30:48] = True
+    assert (got & ball).sum() >= 0.9 * ball.sum()
+    assert not (got & ~ball).any()  # neither skin, nor the table, nor the stray pixel
+    # only candidates are reclaimed
+    assert not color_reclaim(rgb, hand_mask & ~ball, obj, hand).any()
+    # a hand-coloured object: its pixels are not clearly its own, nothing is taken from the hand
+    assert not color_reclaim(rgb, hand_mask, hand, hand).any()
+    # empty colour models: no evidence, nothing reclaimed
+    assert not color_reclaim(rgb, hand_mask, ColorModel(), hand).any()
+
+
+def test_touching_keeps_only_blobs_next_to_the_mask() -> None:
+    regions = np.zeros((30, 30), bool)
+    regions[5:10, 5:10] = True  # next to the mask
+    regions[20:25, 20:25] = True  # far away
+    mask = np.zeros_like(regions)
+    mask[10:15, 5:10] = True  # shares the edge row 9/10 with the first blob
+    got = touching(regions, mask)
+    assert got[5:10, 5:10].all() and not got[20:25, 20:25].any()
+    assert not touching(regions, np.zeros_like(mask)).any()
+    d = dilate_mask(mask, 2)
+    assert d[8, 7] and not d[7, 7] and (d & mask).sum() == mask.sum()
