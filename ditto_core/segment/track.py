@@ -90,8 +90,14 @@ def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
     """(H, W) bool ``mask`` dilated by a disc of radius ``r`` px."""
     if r <= 0 or not mask.any():
         return mask
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)  # dilate only the bounding box (+ r): a small object in a large image is cheap
+    y0, y1 = max(int(ys.min()) - r, 0), min(int(ys.max()) + r + 1, h)
+    x0, x1 = max(int(xs.min()) - r, 0), min(int(xs.max()) + r + 1, w)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    return cv2.dilate(mask.astype(np.uint8), k).astype(bool)
+    out = np.zeros_like(mask, dtype=bool)
+    out[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), k, borderValue=0).astype(bool)
+    return out
 
 
 def touching(regions: np.ndarray, mask: np.ndarray) -> np.ndarray:

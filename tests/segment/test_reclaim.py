@@ -55,3 +55,14 @@ def test_touching_keeps_only_blobs_next_to_the_mask() -> None:
     assert not touching(regions, np.zeros_like(mask)).any()
     d = dilate_mask(mask, 2)
     assert d[8, 7] and not d[7, 7] and (d & mask).sum() == mask.sum()
+
+
+def test_dilate_mask_equals_the_full_image_dilation() -> None:
+    import cv2
+
+    rng = np.random.default_rng(0)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (15, 15))
+    for _ in range(10):
+        m = rng.random((60, 80)) > 0.995
+        m[0, 3] = True  # at the border
+        assert (dilate_mask(m, 7) == cv2.dilate(m.astype(np.uint8), k).astype(bool)).all()
