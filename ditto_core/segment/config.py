@@ -47,6 +47,8 @@ class SegmentConfig:
     # an object mask smaller than this fraction of its last good one, behind the hand, is "hidden in the hand"
     hidden_fraction: float = 0.15
     reclaim_radius: int = 25  # px: object-coloured hand-mask blobs this close to the object are object
+    finger_margin: int = 6  # px: object pixels this close to the hand mask ...
+    finger_depth: float = 0.006  # m: ... and this far in front of the object's rendered surface are the hand
     reclaim_tolerance: float = 0.005  # m: hand-mask pixels this close to the object's rendered surface are object
     hidden_behind_hand: float = 0.5  # ... when the hand covers this fraction of the moved last mask
     seed: int = 0

@@ -48,6 +48,7 @@ from ditto_core.segment.track import (
     drop_hand_steps,
     grow_to_table,
     hidden_mask,
+    in_front,
     make_track,
     object_mask,
     on_surface,
@@ -229,6 +230,9 @@ def segment_recording(
                 # (a ball showing between the fingers of the fist that carries it: the hand-carried track lags)
                 near = dilate_mask(sil | om, cfg.reclaim_radius)
                 reclaim |= color_reclaim(rgb_t, hm & near & ~om, obj.colors, hand_colors)
+                # ... the other way: object pixels next to the hand that lie clearly in front of the rendered
+                # surface are fingers (their shaded edges have the colours of a textured object)
+                vetoed |= in_front(sil, zb, depth, om & dilate_mask(hm, cfg.finger_margin), cfg.finger_depth)
                 om = (om & ~vetoed) | reclaim
                 hm = (hm | vetoed) & ~reclaim
                 # object-coloured pixels above the table next to the mask that the depth re-fit left out (the

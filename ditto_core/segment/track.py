@@ -51,6 +51,7 @@ __all__ = [
     "static_mask",
     "hidden_mask",
     "on_surface",
+    "in_front",
     "drop_hand_steps",
     "choose_object",
     "dilate_mask",
@@ -252,6 +253,16 @@ def on_surface(
     """
     with np.errstate(invalid="ignore"):
         return sil & within & valid_depth(depth) & (np.abs(depth - zbuf) < tolerance + 0.01 * np.nan_to_num(depth) ** 2)
+
+
+def in_front(sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.ndarray, margin: float) -> np.ndarray:
+    """(H, W) bool pixels of ``within`` inside the rendered silhouette whose measured depth is in front of it.
+
+    In front: closer than the rendered surface ``zbuf`` by more than ``margin`` metres (+ 0.01 m per m^2
+    of depth); something covers the object there (a finger).
+    """
+    with np.errstate(invalid="ignore"):
+        return sil & within & valid_depth(depth) & (depth < zbuf - margin - 0.01 * np.nan_to_num(depth) ** 2)
 
 
 def hidden_mask(
