@@ -234,7 +234,9 @@ def segment_recording(
                 # surface are fingers (their shaded edges have the colours of a textured object)
                 vetoed |= in_front(sil, zb, depth, om & dilate_mask(hm, cfg.finger_margin), cfg.finger_depth)
                 om = (om & ~vetoed) | reclaim
-                hm = (hm | vetoed) & ~reclaim
+                # vetoed pixels are hand only where they join the hand; elsewhere (hand-like colours of a wooden
+                # base next to the object) they are just not the object
+                hm = (hm | touching(vetoed, hm)) & ~reclaim
                 # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
                 # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees)
                 free = above_table(heights, depth, cfg) & near & ~om & ~hm

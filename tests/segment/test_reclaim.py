@@ -66,3 +66,19 @@ def test_dilate_mask_equals_the_full_image_dilation() -> None:
         m = rng.random((60, 80)) > 0.995
         m[0, 3] = True  # at the border
         assert (dilate_mask(m, 7) == cv2.dilate(m.astype(np.uint8), k).astype(bool)).all()
+
+
+def test_pixels_in_front_of_the_rendered_surface_are_not_the_object() -> None:
+    from ditto_core.segment.track import in_front
+
+    sil = np.zeros((20, 20), bool)
+    sil[5:15, 5:15] = True
+    zb = np.where(sil, 0.8, np.inf).astype(np.float32)
+    depth = np.full((20, 20), 0.8, np.float32)
+    depth[5:15, 8:10] = 0.78  # a finger 2 cm in front of the object
+    depth[5:15, 12] = 0.797  # 3 mm: sensor noise on the object
+    depth[5:15, 3] = 0.5  # outside the silhouette: not judged here
+    depth[14, 5] = np.nan  # no depth: not judged
+    got = in_front(sil, zb, depth, np.ones_like(sil), 0.006)
+    assert got[5:15, 8:10].all() and got.sum() == 20
+    assert not in_front(sil, zb, depth, np.zeros_like(sil), 0.006).any()
