@@ -410,11 +410,19 @@ def color_reclaim(
     minimal blob size drop isolated pixels of a hand-coloured object. Empty when either model is still
     nearly empty (< 50 samples).
     """
-    m = color_veto(rgb, candidates, other, own, ratio)
+    out = np.zeros(candidates.shape, dtype=bool)
+    if other.total < 50 or own.total < 50:
+        return out
+    x, y, w, h = cv2.boundingRect(candidates.astype(np.uint8))  # work on the candidates' bounding box only
+    if w == 0 or h == 0:
+        return out
+    sl = (slice(max(y - 1, 0), y + h + 1), slice(max(x - 1, 0), x + w + 1))
+    m = color_veto(rgb[sl], candidates[sl], other, own, ratio)
     if not m.any():
-        return m
+        return out
     m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
     keep = np.zeros(n, dtype=bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
-    return keep[lab]
+    out[sl] = keep[lab]
+    return out

@@ -92,9 +92,9 @@ def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
     if r <= 0 or not mask.any():
         return mask
     h, w = mask.shape
-    ys, xs = np.nonzero(mask)  # dilate only the bounding box (+ r): a small object in a large image is cheap
-    y0, y1 = max(int(ys.min()) - r, 0), min(int(ys.max()) + r + 1, h)
-    x0, x1 = max(int(xs.min()) - r, 0), min(int(xs.max()) + r + 1, w)
+    bx, by, bw, bh = cv2.boundingRect(mask.astype(np.uint8))  # dilate only the bounding box (+ r): cheap
+    y0, y1 = max(by - r, 0), min(by + bh + r, h)
+    x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     out = np.zeros_like(mask, dtype=bool)
     out[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), k, borderValue=0).astype(bool)
@@ -103,12 +103,16 @@ def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
 
 def touching(regions: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """The 8-connected blobs of ``regions`` (H, W) bool that touch ``mask`` (overlap it or lie next to it)."""
+    out = np.zeros(regions.shape, dtype=bool)
     if not regions.any() or not mask.any():
-        return np.zeros_like(regions)
-    n, lab = cv2.connectedComponents(regions.astype(np.uint8), connectivity=8)
-    ring = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    hit = np.unique(lab[ring & regions])
-    return np.isin(lab, hit[hit > 0])
+        return out
+    x, y, w, h = cv2.boundingRect(regions.astype(np.uint8))  # the regions' bounding box (+ 1 px) only
+    sl = (slice(max(y - 1, 0), y + h + 1), slice(max(x - 1, 0), x + w + 1))
+    n, lab = cv2.connectedComponents(regions[sl].astype(np.uint8), connectivity=8)
+    ring = cv2.dilate(mask[sl].astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    hit = np.unique(lab[ring & regions[sl]])
+    out[sl] = np.isin(lab, hit[hit > 0])
+    return out
 
 
 def subsample(p: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
