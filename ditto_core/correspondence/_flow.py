@@ -24,11 +24,17 @@ def flow_correspondences(
     stride: int,
     max_points: int | None,
     seed: int,
+    color_threshold: float | None = None,
 ) -> Correspondences:
     """Correspondences of the pixels of ``mask`` (bool, image a's shape) that pass the forward-backward check.
 
     Image b is resized to image a's size for the flow when their sizes differ, and the targets are mapped
     back to image b's pixels. ``confidence = exp(-(fb_error / fb_threshold)^2)`` in [exp(-1), 1].
+
+    With ``color_threshold`` (RGB units, 0-255), a correspondence whose target colour (bilinear, on a 3x3 box
+    blur of both images) differs from its source colour by more than that Euclidean distance is dropped: the
+    flows are computed on grey images, and an occluder of similar brightness (a hand over the object) can
+    pass the forward-backward check where the occluded part moves with it.
     """
     if stride > 1:
         grid = np.zeros_like(mask)
@@ -50,6 +56,8 @@ def flow_correspondences(
     back = sample_bilinear(backward, target)
     fb_error = np.linalg.norm(target + back - points_a, axis=1)
     keep = inside(target, (h_a, w_a)) & (fb_error < fb_threshold)
+    if color_threshold is not None:
+        keep &= _color_consistent(image_a, image_b, points_a, target, keep, color_threshold)
     points_a, target, fb_error = points_a[keep], target[keep], fb_error[keep]
     subset = cap_count(len(points_a), max_points, seed)
     if subset is not None:
@@ -57,6 +65,26 @@ def flow_correspondences(
     points_b = (target + 0.5) * scale - 0.5  # pixel centres of the resized b back to b's pixels
     confidence = np.exp(-((fb_error / fb_threshold) ** 2))
     return Correspondences(points_a, points_b, confidence)
+
+
+def _color_consistent(
+    image_a: np.ndarray,
+    image_b: np.ndarray,
+    points_a: np.ndarray,
+    target: np.ndarray,
+    keep: np.ndarray,
+    threshold: float,
+) -> np.ndarray:
+    """(N,) bool: source and target colours (3x3 box-blurred RGB) within ``threshold``; only ``keep`` tested."""
+    out = np.zeros(len(points_a), bool)
+    if not keep.any():
+        return out
+    blur_a = cv2.blur(image_a, (3, 3)).astype(np.float32)
+    blur_b = cv2.blur(image_b, (3, 3)).astype(np.float32)
+    src = blur_a[points_a[keep, 1].astype(np.int64), points_a[keep, 0].astype(np.int64)]
+    dst = sample_bilinear(blur_b, target[keep])
+    out[keep] = np.linalg.norm(src - dst, axis=1) <= threshold
+    return out
 
 
 def sample_bilinear(field: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -15,12 +15,15 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from ditto_core.correspondence._coarse import estimate_object_shift
 from ditto_core.correspondence._common import check_inputs, check_positive, to_gray
-from ditto_core.correspondence._flow import flow_correspondences
+from ditto_core.correspondence._flow import flow_correspondences, sample_bilinear
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.errors import InvalidConfig
 
 __all__ = ["DisFlowConfig", "DisFlow"]
+
+_ACCEPT = 0.5  # share of mask_a's pixels passing the FB check that accepts a candidate shift at once
 
 DisPreset = Literal["ultrafast", "fast", "medium"]
 _PRESETS: dict[str, int] = {
@@ -46,11 +49,41 @@ class DisFlowConfig:
     max_points: int | None = None
     # Seed of that subset, so results are reproducible.
     seed: int = 0
+    # Object-centred coarse initialisation (``_coarse.py``): the translation of mask_a's region (widened by
+    # ``coarse_context`` px) found by NCC over image b at ``coarse_scale`` within ``coarse_search`` px; DIS
+    # then runs against b moved back by it, so it follows objects that move further than their own size.
+    # A shift is tried when it is at least ``coarse_min_shift`` px and its NCC beats the unshifted template's
+    # by ``coarse_min_gain``; the unshifted flow is always a candidate (see ``DisFlow.flow_pair``).
+    # Drop a correspondence whose colour in b (3x3 blur) is further than this from its colour in a (RGB
+    # Euclidean, 0-255 units; None = off): DIS sees grey only, and a hand of similar brightness that covers
+    # the object and moves with it passes the forward-backward check.
+    color_threshold: float | None = 40.0
+    # Take correspondences only from source pixels at least this many pixels inside mask_a (0 = all): flow
+    # at the silhouette mixes object and background/hand motion and lands just outside the object. Skipped
+    # when the eroded mask would keep fewer than ``erode_min_keep`` of the pixels (slivers between fingers).
+    erode_px: int = 1
+    erode_min_keep: float = 0.5
+    coarse_init: bool = True
+    coarse_context: int = 7
+    coarse_search: int = 240
+    coarse_scale: float = 0.5
+    coarse_min_shift: float = 16.0
+    coarse_min_gain: float = 0.1
 
     def __post_init__(self) -> None:
         if self.preset not in _PRESETS:
             raise InvalidConfig(f"unknown DIS preset {self.preset!r}; valid options are {', '.join(_PRESETS)}")
         check_positive("fb_threshold", self.fb_threshold)
+        if self.color_threshold is not None:
+            check_positive("color_threshold", self.color_threshold)
+        check_positive("coarse_scale", self.coarse_scale)
+        check_positive("coarse_min_shift", self.coarse_min_shift, allow_zero=True)
+        check_positive("coarse_min_gain", self.coarse_min_gain, allow_zero=True)
+        check_positive("erode_min_keep", self.erode_min_keep, allow_zero=True)
+        for name in ("coarse_context", "coarse_search", "erode_px"):
+            value = getattr(self, name)
+            if int(value) != value or value < 0:
+                raise InvalidConfig(f"{name} must be an integer >= 0, got {value!r}")
         if int(self.stride) != self.stride or self.stride < 1:
             raise InvalidConfig(f"stride must be an integer >= 1, got {self.stride!r}")
         if self.max_points is not None and (int(self.max_points) != self.max_points or self.max_points < 1):
@@ -69,15 +102,84 @@ class DisFlow:
     def __init__(self, config: DisFlowConfig | None = None) -> None:
         self.config = config or DisFlowConfig()
 
+    def _source_pixels(self, mask: np.ndarray) -> np.ndarray:
+        """The (H, W) bool source pixels: ``mask`` eroded by ``erode_px`` unless that keeps too few."""
+        r = self.config.erode_px
+        if r == 0 or not mask.any():
+            return mask
+        inner = cv2.erode(mask.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
+        return inner if inner.sum() >= self.config.erode_min_keep * mask.sum() else mask
+
     def _flow(self) -> cv2.DISOpticalFlow:
         # A fresh instance per call: DIS objects keep state and are not safe to share between threads.
         return cv2.DISOpticalFlow.create(_PRESETS[self.config.preset])
 
-    def flow_pair(self, gray_a: np.ndarray, gray_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Forward (a->b) and backward (b->a) flow, each (H, W, 2) float32 pixels, for same-sized grey images."""
+    def flow_pair(
+        self, gray_a: np.ndarray, gray_b: np.ndarray, mask_a: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Forward (a->b) and backward (b->a) flow, each (H, W, 2) float32 pixels, for same-sized grey images.
+
+        With ``mask_a`` (H, W) bool and ``coarse_init``, the flows may be computed against b moved back by the
+        object's coarse shift (see :class:`DisFlowConfig`); ``self.last_shift`` keeps the shift used (None:
+        plain flow). Both returned flows are in a's and b's own coordinates either way.
+        """
+        cfg = self.config
+        self.last_shift: np.ndarray | None = None
+        if not (cfg.coarse_init and mask_a is not None and mask_a.any()):
+            return self._calc(gray_a, gray_b)
+        est = estimate_object_shift(
+            gray_a, gray_b, mask_a, context_px=cfg.coarse_context, search_px=cfg.coarse_search,
+            scale=cfg.coarse_scale,
+        )  # fmt: skip
+        # Candidate shifts, most likely first: the best NCC peak when it is a real move and beats the
+        # unshifted template, then no shift, then the next peaks that pass the same test. A candidate is
+        # accepted once at least ``_ACCEPT`` of mask_a's pixels pass the forward-backward check; otherwise the
+        # candidate with the most consistent pixels wins (decided on mask_a and the flows only, never on b's
+        # mask).
+        candidates: list[np.ndarray | None] = []
+        if est is not None:
+            for peak, score in ((est.shift, est.score), *est.others):
+                moved = float(np.linalg.norm(peak)) >= cfg.coarse_min_shift
+                if moved and score - est.zero_score >= cfg.coarse_min_gain:
+                    candidates.append(peak)
+        candidates.insert(min(1, len(candidates)), None)
+        vs, us = np.nonzero(mask_a)
+        points = np.stack([us, vs], axis=1).astype(np.float64)
+        best: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None
+        for shift in candidates:
+            forward, backward = (
+                self._calc(gray_a, gray_b) if shift is None else self._calc_shifted(gray_a, gray_b, shift)
+            )
+            target = points + forward[vs, us]
+            fb_error = np.linalg.norm(target + sample_bilinear(backward, target) - points, axis=1)
+            consistent = int(np.count_nonzero(fb_error < cfg.fb_threshold))
+            if best is None or consistent > best[0]:
+                best = (consistent, forward, backward, shift)
+            if consistent >= _ACCEPT * len(points):
+                break
+        assert best is not None
+        self.last_shift = best[3]
+        return best[1], best[2]
+
+    def _calc(self, gray_a: np.ndarray, gray_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dis = self._flow()
         forward = dis.calc(gray_a, gray_b, None)  # type: ignore[call-overload]
         backward = dis.calc(gray_b, gray_a, None)  # type: ignore[call-overload]
+        return forward, backward
+
+    def _calc_shifted(self, gray_a: np.ndarray, gray_b: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The flow pair with image b moved back by the integer-rounded ``shift`` (b'(x) = b(x + s)), so DIS
+        sees the object where it is in a and only has a small residual to find; both flows are then put
+        back into b's coordinates: forward = f' + s, backward(q) = bw'(q - s) - s."""
+        s = np.rint(shift).astype(np.float64)
+        h, w = gray_a.shape
+        back = np.array([[1.0, 0.0, -s[0]], [0.0, 1.0, -s[1]]])  # dst(x) = src(x + s)
+        moved_b = cv2.warpAffine(gray_b, back, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        forward, backward = self._calc(gray_a, moved_b)
+        forward += s.astype(np.float32)
+        ahead = np.array([[1.0, 0.0, s[0]], [0.0, 1.0, s[1]]])  # dst(q) = src(q - s)
+        backward = cv2.warpAffine(backward, ahead, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        backward -= s.astype(np.float32)
         return forward, backward
 
     def __call__(self, image_a: np.ndarray, image_b: np.ndarray, mask_a: np.ndarray) -> Correspondences:
@@ -96,13 +198,11 @@ class DisFlow:
         return flow_correspondences(
             image_a,
             image_b,
-            mask,
-            self._flow_pair_rgb,
+            self._source_pixels(mask),
+            lambda a, b: self.flow_pair(to_gray(a), to_gray(b), mask),
             fb_threshold=cfg.fb_threshold,
             stride=cfg.stride,
             max_points=cfg.max_points,
             seed=cfg.seed,
+            color_threshold=cfg.color_threshold,
         )
-
-    def _flow_pair_rgb(self, image_a: np.ndarray, image_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self.flow_pair(to_gray(image_a), to_gray(image_b))

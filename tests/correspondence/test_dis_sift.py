@@ -48,11 +48,12 @@ def test_dis_fb_check_removes_occluded_points() -> None:
         return int((x > edge + 3).sum()), int((x < edge - 3).sum())  # (occluded, visible), 3 px margin
 
     occluded_all, visible_all = counts(
-        DisFlow(DisFlowConfig(fb_threshold=1e6))(pair.image_a, pair.image_b, pair.mask_a)
+        DisFlow(DisFlowConfig(fb_threshold=1e6, color_threshold=None))(pair.image_a, pair.image_b, pair.mask_a)
     )
     assert occluded_all > 4000 and visible_all > 4000  # without the check, every masked pixel gets a target
     for threshold, max_kept in ((1.0, 0.25), (0.5, 0.1)):
-        c = DisFlow(DisFlowConfig(fb_threshold=threshold))(pair.image_a, pair.image_b, pair.mask_a)
+        fb_only = DisFlowConfig(fb_threshold=threshold, color_threshold=None)
+        c = DisFlow(fb_only)(pair.image_a, pair.image_b, pair.mask_a)
         occluded, visible = counts(c)
         assert occluded < max_kept * occluded_all, threshold
         assert visible > 0.9 * visible_all, threshold
