@@ -23,6 +23,8 @@ from ditto_core.errors import InvalidConfig
 
 __all__ = ["DisFlowConfig", "DisFlow"]
 
+_MARGIN = 2.0  # factor by which a shifted candidate must beat the best FB-consistent count so far
+_MIN_SHARE = 0.1  # share of mask_a's pixels a shifted candidate must keep to be used at all
 _ACCEPT = 0.5  # share of mask_a's pixels passing the FB check that accepts a candidate shift at once
 
 DisPreset = Literal["ultrafast", "fast", "medium"]
@@ -52,8 +54,9 @@ class DisFlowConfig:
     # Object-centred coarse initialisation (``_coarse.py``): the translation of mask_a's region (widened by
     # ``coarse_context`` px) found by NCC over image b at ``coarse_scale`` within ``coarse_search`` px; DIS
     # then runs against b moved back by it, so it follows objects that move further than their own size.
-    # A shift is tried when it is at least ``coarse_min_shift`` px and its NCC beats the unshifted template's
-    # by ``coarse_min_gain``; the unshifted flow is always a candidate (see ``DisFlow.flow_pair``).
+    # A shift is tried when the plain flow keeps less than half of mask_a through the FB check, it is at least
+    # ``coarse_min_shift`` px and its NCC beats the unshifted template's by ``coarse_min_gain``; the candidate
+    # with the most FB-consistent pixels wins, a shifted one only by a factor of 2 (see ``DisFlow.flow_pair``).
     # Drop a correspondence whose colour in b (3x3 blur) is further than this from its colour in a (RGB
     # Euclidean, 0-255 units; None = off): DIS sees grey only, and a hand of similar brightness that covers
     # the object and moves with it passes the forward-backward check.
@@ -131,18 +134,17 @@ class DisFlow:
             gray_a, gray_b, mask_a, context_px=cfg.coarse_context, search_px=cfg.coarse_search,
             scale=cfg.coarse_scale,
         )  # fmt: skip
-        # Candidate shifts, most likely first: the best NCC peak when it is a real move and beats the
-        # unshifted template, then no shift, then the next peaks that pass the same test. A candidate is
-        # accepted once at least ``_ACCEPT`` of mask_a's pixels pass the forward-backward check; otherwise the
-        # candidate with the most consistent pixels wins (decided on mask_a and the flows only, never on b's
-        # mask).
+        # Candidate shifts: none first (so whatever the plain flow already tracks stays as it was), then the NCC
+        # peaks, best first, that are a real move and beat the unshifted template. A candidate is accepted once
+        # at least ``_ACCEPT`` of mask_a's pixels pass the forward-backward check; otherwise the candidate with
+        # the most consistent pixels wins (decided on mask_a and the flows only, never on b's mask).
         candidates: list[np.ndarray | None] = []
         if est is not None:
             for peak, score in ((est.shift, est.score), *est.others):
                 moved = float(np.linalg.norm(peak)) >= cfg.coarse_min_shift
                 if moved and score - est.zero_score >= cfg.coarse_min_gain:
                     candidates.append(peak)
-        candidates.insert(min(1, len(candidates)), None)
+        candidates.insert(0, None)
         vs, us = np.nonzero(mask_a)
         points = np.stack([us, vs], axis=1).astype(np.float64)
         best: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None
@@ -153,7 +155,11 @@ class DisFlow:
             target = points + forward[vs, us]
             fb_error = np.linalg.norm(target + sample_bilinear(backward, target) - points, axis=1)
             consistent = int(np.count_nonzero(fb_error < cfg.fb_threshold))
-            if best is None or consistent > best[0]:
+            # A shifted flow must keep more than ``_MARGIN`` times as many pixels as the best so far: under a
+            # large in-plane turn (a mug being tilted) a wrong shift can keep more than a plain flow does; and at
+            # least ``_MIN_SHARE`` of mask_a (set after a 32-degree tilt step of pour_cup demo 0, where a wrong
+            # shift kept 253 of 5401 pixels and broke that extraction step).
+            if best is None or (consistent > _MARGIN * best[0] and consistent >= _MIN_SHARE * len(points)):
                 best = (consistent, forward, backward, shift)
             if consistent >= _ACCEPT * len(points):
                 break

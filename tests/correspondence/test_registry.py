@@ -53,7 +53,10 @@ def test_get_method_rejects_unknown_options() -> None:
 
 
 def test_method_options() -> None:
-    assert method_options("dis") == ("preset", "fb_threshold", "stride", "max_points", "seed")
+    assert method_options("dis") == (
+        "preset", "fb_threshold", "stride", "max_points", "seed", "color_threshold", "erode_px", "erode_min_keep",
+        "coarse_init", "coarse_context", "coarse_search", "coarse_scale", "coarse_min_shift", "coarse_min_gain",
+    )  # fmt: skip
 
 
 def test_timing_script_runs(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
