@@ -129,7 +129,8 @@ def test_weak_steps_are_flagged_not_replaced() -> None:
     doc = extract_trajectory(seq.recording, ExtractConfig(frames=3), matcher=_Few(get_method("dis"), 40))
     assert doc.method == "few"
     assert all(s.weak for s in doc.steps)
-    assert len(doc.warnings) == 2 and "is weak: " in doc.warnings[0]
+    # one warning per weak step (a step may also be tracked with the hand, which adds its own warning)
+    assert len([w for w in doc.warnings if "is weak: " in w]) == 2
     for M in doc.motions:  # estimated from the 40 pairs, not identity
         assert not np.allclose(np.asarray(M), np.eye(4), atol=1e-4)
 
