@@ -238,8 +238,11 @@ def segment_recording(
                 # base next to the object) they are just not the object
                 hm = (hm | touching(vetoed, hm)) & ~reclaim
                 # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
-                # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees)
-                free = above_table(heights, depth, cfg) & near & ~om & ~hm
+                # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees); after the
+                # release anywhere connected to it (a dropped ball falls away from where its track let go)
+                free = above_table(heights, depth, cfg) & ~om & ~hm
+                if ts.t_stop is None or t <= ts.t_stop:
+                    free &= near
                 if other is not None:
                     free &= ~other
                 om |= touching(color_reclaim(rgb_t, free, obj.colors, hand_colors), om)
