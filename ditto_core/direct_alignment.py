@@ -23,7 +23,7 @@ masks; ~10-40 ms per step at 640x480.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -31,7 +31,7 @@ import numpy as np
 from ditto_core.camera import Intrinsics, lift_pixels, valid_depth
 from ditto_core.rigid import rotation_angle
 
-__all__ = ["DirectRefinement", "refine_motion_direct", "se3_exp", "motion_change"]
+__all__ = ["DirectRefinement", "refine_motion_direct", "photometric_agreement", "se3_exp", "motion_change"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,7 @@ class DirectRefinement:
         used: pixels whose projection fell inside b's mask at the last iteration.
         iterations: Gauss-Newton iterations run over all scales.
         gain, bias: the affine brightness change of the photometric term (b ~ gain * a + bias).
+        sample: (N, 2) int pixels (u, v) of a that the optimisation used (the held-out check leaves them out).
     """
 
     T_b_a: np.ndarray
@@ -52,6 +53,7 @@ class DirectRefinement:
     iterations: int
     gain: float
     bias: float
+    sample: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
 
 def se3_exp(omega: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -223,7 +225,81 @@ def refine_motion_direct(
             gain, bias = gain + float(dx[6]), bias + float(dx[7])
             if np.linalg.norm(dx[:3]) < 1e-4 and np.linalg.norm(dx[3:6]) < 1e-5:  # 0.1 mrad, 0.01 mm
                 break
-    return DirectRefinement(M, len(va), used, its, gain, bias)
+    return DirectRefinement(M, len(va), used, its, gain, bias, np.stack([ua, va], axis=1))
+
+
+def photometric_agreement(
+    gray_a: np.ndarray,
+    depth_a: np.ndarray,
+    mask_a: np.ndarray,
+    gray_b: np.ndarray,
+    mask_b: np.ndarray,
+    K: Intrinsics,
+    motions: list[np.ndarray],
+    *,
+    margin: float = 5.0,
+    sigma: float = 0.8,
+    exclude: np.ndarray | None = None,
+    min_pixels: int = 100,
+) -> tuple[list[float], int]:
+    """Held-out check of candidate motions a -> b: correlation of a's interior pixels with b at their projections.
+
+    The direct refinement minimises a Huber-weighted affine photometric + point-to-plane cost near the masks'
+    borders too (2 px erosion, blurred images); this score is a different residual on other pixels: pixels of
+    a at least ``margin`` px inside ``mask_a`` with valid depth, minus ``exclude`` (the refinement's own
+    sample) when at least ``min_pixels`` remain, whose projections land at least ``margin`` px inside
+    ``mask_b`` under *every* candidate (one common set, so the scores compare), scored by the Pearson
+    correlation of a's and b's grey values (``sigma`` px blur; invariant to a global gain and bias).
+
+    Args:
+        gray_a, gray_b: (H, W) grey images; depth_a: (H, W) metres; mask_a, mask_b: (H, W) bool object masks.
+        K: intrinsics of both images.
+        motions: (4, 4) candidate motions a -> b (camera frames, metres).
+
+    Returns:
+        (one correlation per motion, in [-1, 1]; NaN when fewer than 10 pixels are common), pixels used.
+    """
+    pad = int(np.ceil(3 * sigma)) + 2
+    if not mask_a.any() or not mask_b.any():
+        return [float("nan")] * len(motions), 0
+    ax0, ay0, ax1, ay1 = _box(mask_a, pad)
+    bx0, by0, bx1, by1 = _box(mask_b, pad)
+    da = cv2.distanceTransform(mask_a[ay0:ay1, ax0:ax1].astype(np.uint8), cv2.DIST_L2, 5)
+    db = cv2.distanceTransform(mask_b[by0:by1, bx0:bx1].astype(np.uint8), cv2.DIST_L2, 5)
+    sel = (da > margin) & valid_depth(depth_a[ay0:ay1, ax0:ax1])
+    if exclude is not None and len(exclude):
+        held = sel.copy()
+        eu, ev = exclude[:, 0] - ax0, exclude[:, 1] - ay0
+        inb = (eu >= 0) & (eu < ax1 - ax0) & (ev >= 0) & (ev < ay1 - ay0)
+        held[ev[inb], eu[inb]] = False
+        if held.sum() >= min_pixels:
+            sel = held
+    v, u = np.nonzero(sel)
+    if len(v) < 10:
+        return [float("nan")] * len(motions), 0
+    X = lift_pixels(np.stack([u + ax0, v + ay0], axis=1), depth_a[v + ay0, u + ax0], K)
+    A = cv2.GaussianBlur(np.asarray(gray_a[ay0:ay1, ax0:ax1], np.float32), (0, 0), sigma)
+    B = cv2.GaussianBlur(np.asarray(gray_b[by0:by1, bx0:bx1], np.float32), (0, 0), sigma)
+    ok = np.ones(len(v), bool)
+    uvs = []
+    hb, wb = db.shape
+    for M in motions:
+        Y = np.einsum("ij,nj->ni", M[:3, :3], X) + M[:3, 3]
+        z = np.maximum(Y[:, 2], 1e-9)
+        pu, pv = K.fx * Y[:, 0] / z + K.cx - bx0, K.fy * Y[:, 1] / z + K.cy - by0
+        inside = (Y[:, 2] > 0) & (pu >= 0) & (pu <= wb - 1) & (pv >= 0) & (pv <= hb - 1)
+        ok &= inside & (_sample(db, pu, pv) > margin)
+        uvs.append((pu, pv))
+    n = int(ok.sum())
+    if n < 10:
+        return [float("nan")] * len(motions), n
+    ia = A[v[ok], u[ok]].astype(np.float64)
+    out = []
+    for pu, pv in uvs:
+        ib = _sample(B, pu[ok], pv[ok]).astype(np.float64)
+        sa, sb = ia.std(), ib.std()
+        out.append(float(np.mean((ia - ia.mean()) * (ib - ib.mean())) / (sa * sb)) if sa > 0 and sb > 0 else 0.0)
+    return out, n
 
 
 def motion_change(T1: np.ndarray, T2: np.ndarray, point: np.ndarray) -> tuple[float, float]:

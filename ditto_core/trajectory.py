@@ -10,19 +10,18 @@ hand position is the hand-mask centre at ``t_start``, lifted with depth and expr
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_depth, lift_pixels
 from ditto_core.correspondence.base import CorrespondenceMethod
-from ditto_core.direct_alignment import motion_change, refine_motion_direct
+from ditto_core.direct_alignment import motion_change, photometric_agreement, refine_motion_direct
 from ditto_core.documents import IntrinsicsDoc, StepMetrics, TrajDocument, as_nested
-from ditto_core.errors import InvalidConfig, InvalidRecording, TrackingFailed
+from ditto_core.errors import InvalidRecording, TrackingFailed
+from ditto_core.extract_config import ExtractConfig
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.rigid import refine_icp
 from ditto_core.sampling import sample_frames, sample_frames_with_masks, tracking_mask
@@ -41,103 +40,6 @@ __all__ = [
 ]
 
 Progress = Callable[[float, str], None]
-
-
-@dataclass(frozen=True)
-class ExtractConfig:
-    """Options of :func:`extract_trajectory` (defaults follow the paper and its code)."""
-
-    # T, the number of sampled frames between t_start and t_stop (the paper uses 11).
-    frames: int = 11
-    # Correspondence method spec within the demonstration (ditto_core.correspondence.get_method); DIS flow
-    # plays RAFT's role (high recall under hand occlusion, small motions between sampled frames).
-    method: str = "dis"
-    # Extra options for the method (fields of its config dataclass).
-    method_options: Mapping[str, Any] = field(default_factory=dict)
-    # The hand-free start image used for warping (the dataset's frame 0).
-    start_frame: int = 0
-    # RANSAC inlier threshold in metres (5 mm in the paper's code) and its most hypotheses.
-    ransac_threshold: float = 0.005
-    ransac_iterations: int = 1000
-    # At most this many correspondences (seeded subset) go into the rigid fit; None = all.
-    max_correspondences: int | None = 20000
-    # A step with fewer inliers, or a lower inlier ratio, is flagged weak (warning, kept, never replaced).
-    min_inliers: int = 100
-    min_inlier_ratio: float = 0.25
-    # Correspondences are computed on crops around the object mask's box plus this margin (pixels, at least
-    # this or half the box size), which makes dense flow ~5x faster; None = whole images.
-    crop_margin: int | None = 96
-    # With object masks on both frames (mask_images), the crops are tight instead: the object box plus
-    # max(crop_margin_tight, half the box) pixels, b's crop centred on b's mask, and a small object is upscaled
-    # by an integer factor (at most max_upscale) until its box side reaches crop_target pixels. DIS works on
-    # 8-12 px patches at half resolution: on the rendered benchmark at 320x240 (objects of 25-40 px) the plain
-    # 96 px margin left fast steps with no consistent flow at all ("0 correspondences").
-    crop_margin_tight: int = 16
-    crop_target: int = 128
-    max_upscale: int = 4
-    # A step that fails or is weak is re-estimated through the recording's intermediate frames (split in two,
-    # recursively, down to consecutive frames): fast motions and momentary occlusions between sampled frames.
-    subdivide: bool = True
-    # A step whose correspondences cover less than this fraction of the tracked region's pixels in frame a
-    # (the flow held on a small patch only, e.g. the 11 cm paper roll turning 0.45 rad between sampled frames:
-    # 380 of 17 511 pixels, the fit 0.40 rad off) is re-estimated through the intermediate frames as well; the
-    # re-tracked motion replaces it only when it is not weak (otherwise the direct, refined estimate stays).
-    min_flow_coverage: float = 0.05
-    # An object showing fewer pixels than this (hidden in the hand) is tracked together with the hand mask
-    # of the same frame (the grasping hand moves rigidly with the object between t_start and t_stop), with a
-    # warning; 0 disables this.
-    min_object_pixels: int = 40
-    # Replace everything outside the object masks of both frames by the object's mean colour before computing
-    # correspondences. Dense flow then follows the (small) object instead of the static background: on the
-    # synthetic test sequence DIS's median error for 24 px object motion drops from ~25 px to 0.15 px.
-    mask_images: bool = True
-    # Direct refinement of every step (ditto_core.direct_alignment): photometric + point-to-plane Gauss-Newton
-    # of the flow + RANSAC motion on the object pixels themselves. DIS lags fast motions and follows shading
-    # under positional lights; on the rendered benchmark (640x480) this takes the worst step's rotation error
-    # from 0.02-0.10 rad to 0.0004-0.015 rad (docs/core.md). Run on the tracked region (the object, or the
-    # object and the hand holding it) when it shows at least refine_min_pixels pixels after a 2 px erosion
-    # (the sponge's thin slivers between the fingers have a wrong photometric optimum), and dropped when it
-    # moves the flow estimate by more than refine_max_rotation rad or refine_max_translation m at the object
-    # (a divergence; the flow estimate is kept).
-    refine: bool = True
-    refine_min_pixels: int = 550
-    refine_max_rotation: float = 0.1
-    refine_max_translation: float = 0.01
-    # When the object alone is too small to refine, refine on the object and the hand mask (both frames).
-    refine_with_hand: bool = True
-    # Extra keyword options of refine_motion_direct (sigmas, iterations, erode, geometric_weight, max_pixels).
-    refine_options: Mapping[str, Any] = field(default_factory=dict)
-    # Optional point-to-point ICP (open3d) on the masked object clouds after RANSAC.
-    icp_refine: bool = False
-    icp_max_distance: float = 0.01
-    # Largest half-size (pixels) of the window grown around the hand-mask centre until depth is valid.
-    hand_max_window: int = 40
-    # What a step whose rigid fit fails entirely does: "raise" TrackingFailed (default) or "identity"
-    # (identity motion, flagged weak, with a warning).
-    on_failure: Literal["raise", "identity"] = "raise"
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if int(self.frames) != self.frames or self.frames < 2:
-            raise InvalidConfig(f"frames must be an integer >= 2, got {self.frames!r}")
-        if not self.ransac_threshold > 0:
-            raise InvalidConfig(f"ransac_threshold must be > 0 metres, got {self.ransac_threshold!r}")
-        if self.on_failure not in ("raise", "identity"):
-            raise InvalidConfig(f"on_failure must be 'raise' or 'identity', got {self.on_failure!r}")
-        if self.crop_margin is not None and self.crop_margin < 0:
-            raise InvalidConfig(f"crop_margin must be None or >= 0 pixels, got {self.crop_margin!r}")
-        if self.crop_margin_tight < 0 or self.crop_target < 0:
-            raise InvalidConfig("crop_margin_tight and crop_target must be >= 0 pixels")
-        if self.refine_min_pixels < 0 or not (self.refine_max_rotation > 0 and self.refine_max_translation > 0):
-            raise InvalidConfig("refine_min_pixels must be >= 0 and refine_max_rotation/translation > 0")
-        if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
-            raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
-
-    def to_dict(self) -> dict[str, object]:
-        d = dataclasses.asdict(self)
-        d["method_options"] = dict(self.method_options)
-        d["refine_options"] = dict(self.refine_options)
-        return d
 
 
 def hand_position(
@@ -264,6 +166,7 @@ def extract_trajectory(
 
     proxied: set[int] = set()
     sparse: set[tuple[int, int, bool]] = set()  # (fa, fb, with_hand) steps under min_flow_coverage
+    disputed: set[tuple[int, int, bool]] = set()  # steps whose refinement was rejected (guard or held-out check)
 
     def object_mask(i: int, with_hand: bool = False) -> np.ndarray | None:
         m, hand = tracking_mask(recording, i, cfg.min_object_pixels)
@@ -319,7 +222,7 @@ def extract_trajectory(
         weak = fit.num_inliers < cfg.min_inliers or ratio < cfg.min_inlier_ratio
         if cfg.refine and mask_b is not None and not weak:
             # weak estimates are re-tracked (subdivided, with the hand) and mostly replaced: not refined
-            M = refined(M, ra, da, mask_a, rb, db, mask_b, seed, fa, fb)
+            M = refined(M, ra, da, mask_a, rb, db, mask_b, seed, fa, fb, with_hand)
         if cfg.icp_refine:
             mb = pair_masks(fa, fb)[1]
             if mb is not None:
@@ -332,26 +235,53 @@ def extract_trajectory(
 
     def refined(
         M: np.ndarray, ra: np.ndarray, da: np.ndarray, ma: np.ndarray, rb: np.ndarray, db: np.ndarray,
-        mb: np.ndarray, seed: int, fa: int, fb: int,
+        mb: np.ndarray, seed: int, fa: int, fb: int, with_hand: bool,
     ) -> np.ndarray:  # fmt: skip
-        """The direct refinement of one step's motion, or M itself when the object is too small or it diverges."""
+        """The direct refinement of one step's motion, or M itself when the region is too small or it is rejected
+        (then the step is disputed); a rejected refinement of the object alone is retried with the hand."""
         pts, _ = lift_depth(da, K, ma)
-        if _core_pixels(ma) < cfg.refine_min_pixels and cfg.refine_with_hand and can_add_hand(fa, fb):
-            # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
+        if len(pts) == 0:
+            return M
+        hand = cfg.refine_with_hand and can_add_hand(fa, fb)
+        ga, gb = _gray(ra), _gray(rb)
+
+        def attempt(ma: np.ndarray, mb: np.ndarray, check: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+            t = time.perf_counter()
+            ref = refine_motion_direct(ga, da, ma, gb, db, mb, K, M, seed=seed, **dict(cfg.refine_options))
+            timings["refine"] += time.perf_counter() - t
+            if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
+                return M
+            dr, dt = motion_change(ref.T_b_a, M, pts.mean(axis=0))
+            if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
+                return None
+            if cfg.refine_validate:
+                ca, cb = check
+                (c0, c1), _ = photometric_agreement(ga, da, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample)
+                if not (1.0 - c1) <= cfg.refine_validate_slack * (1.0 - c0):  # held-out pixels agree less (or NaN)
+                    return None
+            return ref.T_b_a
+
+        def with_hand_masks() -> tuple[np.ndarray, np.ndarray]:
             ha, hb = recording.mask(MaskKind.HAND, fa), recording.mask(MaskKind.HAND, fb)
             assert ha is not None and hb is not None
-            ma, mb = ma | ha, mb | hb
-        if _core_pixels(ma) < cfg.refine_min_pixels or len(pts) == 0:
+            return ma | ha, mb | hb
+
+        if _core_pixels(ma) < cfg.refine_min_pixels:
+            if not hand:
+                return M
+            # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
+            ma, mb = with_hand_masks()
+            hand = False
+            if _core_pixels(ma) < cfg.refine_min_pixels:
+                return M
+        out = attempt(ma, mb, (ma, mb))
+        if out is None and hand and cfg.refine_hand_fallback:
+            # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
+            out = attempt(*with_hand_masks(), (ma, mb))
+        if out is None:
+            disputed.add((fa, fb, with_hand))
             return M
-        t = time.perf_counter()
-        ref = refine_motion_direct(_gray(ra), da, ma, _gray(rb), db, mb, K, M, seed=seed, **dict(cfg.refine_options))
-        timings["refine"] += time.perf_counter() - t
-        if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
-            return M
-        dr, dt = motion_change(ref.T_b_a, M, pts.mean(axis=0))
-        if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
-            return M
-        return ref.T_b_a
+        return out
 
     def middle(fa: int, fb: int) -> int | None:
         """An intermediate frame with an object mask, as close to the middle as possible."""
@@ -365,7 +295,7 @@ def extract_trajectory(
     def tracked(fa: int, fb: int, seed: int, depth: int, hand: bool) -> tuple[np.ndarray, StepMetrics] | str:
         """The step, re-estimated through intermediate frames when the direct estimate fails or is weak."""
         res = direct(fa, fb, seed, hand)
-        thin = (fa, fb, hand) in sparse
+        thin = (fa, fb, hand) in sparse or (depth < cfg.retrack_disputed and (fa, fb, hand) in disputed)
         if not isinstance(res, str) and not res[1].weak and not thin:
             return res
         g = middle(fa, fb) if cfg.subdivide and depth < 6 else None

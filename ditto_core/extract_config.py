@@ -1,0 +1,122 @@
+"""Options of trajectory extraction (:func:`ditto_core.trajectory.extract_trajectory`; re-exported there)."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ditto_core.errors import InvalidConfig
+
+__all__ = ["ExtractConfig"]
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Options of :func:`extract_trajectory` (defaults follow the paper and its code)."""
+
+    # T, the number of sampled frames between t_start and t_stop (the paper uses 11).
+    frames: int = 11
+    # Correspondence method spec within the demonstration (ditto_core.correspondence.get_method); DIS flow
+    # plays RAFT's role (high recall under hand occlusion, small motions between sampled frames).
+    method: str = "dis"
+    # Extra options for the method (fields of its config dataclass).
+    method_options: Mapping[str, Any] = field(default_factory=dict)
+    # The hand-free start image used for warping (the dataset's frame 0).
+    start_frame: int = 0
+    # RANSAC inlier threshold in metres (5 mm in the paper's code) and its most hypotheses.
+    ransac_threshold: float = 0.005
+    ransac_iterations: int = 1000
+    # At most this many correspondences (seeded subset) go into the rigid fit; None = all.
+    max_correspondences: int | None = 20000
+    # A step with fewer inliers, or a lower inlier ratio, is flagged weak (warning, kept, never replaced).
+    min_inliers: int = 100
+    min_inlier_ratio: float = 0.25
+    # Correspondences are computed on crops around the object mask's box plus this margin (pixels, at least
+    # this or half the box size), which makes dense flow ~5x faster; None = whole images.
+    crop_margin: int | None = 96
+    # With object masks on both frames (mask_images), the crops are tight instead: the object box plus
+    # max(crop_margin_tight, half the box) pixels, b's crop centred on b's mask, and a small object is upscaled
+    # by an integer factor (at most max_upscale) until its box side reaches crop_target pixels. DIS works on
+    # 8-12 px patches at half resolution: on the rendered benchmark at 320x240 (objects of 25-40 px) the plain
+    # 96 px margin left fast steps with no consistent flow at all ("0 correspondences").
+    crop_margin_tight: int = 16
+    crop_target: int = 128
+    max_upscale: int = 4
+    # A step that fails or is weak is re-estimated through the recording's intermediate frames (split in two,
+    # recursively, down to consecutive frames): fast motions and momentary occlusions between sampled frames.
+    subdivide: bool = True
+    # A step whose correspondences cover less than this fraction of the tracked region's pixels in frame a
+    # (the flow held on a small patch only, e.g. the 11 cm paper roll turning 0.45 rad between sampled frames:
+    # 380 of 17 511 pixels, the fit 0.40 rad off) is re-estimated through the intermediate frames as well; the
+    # re-tracked motion replaces it only when it is not weak (otherwise the direct, refined estimate stays).
+    min_flow_coverage: float = 0.05
+    # An object showing fewer pixels than this (hidden in the hand) is tracked together with the hand mask
+    # of the same frame (the grasping hand moves rigidly with the object between t_start and t_stop), with a
+    # warning; 0 disables this.
+    min_object_pixels: int = 40
+    # Replace everything outside the object masks of both frames by the object's mean colour before computing
+    # correspondences. Dense flow then follows the (small) object instead of the static background: on the
+    # synthetic test sequence DIS's median error for 24 px object motion drops from ~25 px to 0.15 px.
+    mask_images: bool = True
+    # Direct refinement of every step (ditto_core.direct_alignment): photometric + point-to-plane Gauss-Newton
+    # of the flow + RANSAC motion on the object pixels themselves. DIS lags fast motions and follows shading
+    # under positional lights; on the rendered benchmark (640x480) this takes the worst step's rotation error
+    # from 0.02-0.10 rad to 0.0004-0.015 rad (docs/core.md). Run on the tracked region (the object, or the
+    # object and the hand holding it) when it shows at least refine_min_pixels pixels after a 2 px erosion
+    # (the sponge's thin slivers between the fingers have a wrong photometric optimum), and dropped when it
+    # moves the flow estimate by more than refine_max_rotation rad or refine_max_translation m at the object
+    # (a divergence; the flow estimate is kept).
+    refine: bool = True
+    refine_min_pixels: int = 550
+    refine_max_rotation: float = 0.1
+    refine_max_translation: float = 0.01
+    # When the object alone is too small to refine, refine on the object and the hand mask (both frames).
+    refine_with_hand: bool = True
+    # A rejected refinement of the object alone is retried on the object and the hand holding it (its shape
+    # fixes what the object's does not: the thin roll's spin about its own axis), with the same acceptance tests.
+    refine_hand_fallback: bool = True
+    # Accept a refinement only if a residual it did not optimise does not get worse: the correlation of a's
+    # interior pixels (>= 5 px inside the masks, the refinement's own sample left out) with b at their
+    # projections (direct_alignment.photometric_agreement). The thin paper roll turning upright under the hand:
+    # the refinement's optimum itself was 0.10-0.13 rad off (from the true motion too), the check rejects it.
+    refine_validate: bool = True
+    refine_validate_slack: float = 1.2
+    # A step whose refinement is rejected (divergence guard or held-out check: flow and image disagree) is
+    # re-estimated through the intermediate frames like a sparse one, split at most this many levels deep for
+    # that reason (0 = never; each level costs two more flows); it replaces the step only when not weak.
+    retrack_disputed: int = 1
+    # Extra keyword options of refine_motion_direct (sigmas, iterations, erode, geometric_weight, max_pixels).
+    refine_options: Mapping[str, Any] = field(default_factory=dict)
+    # Optional point-to-point ICP (open3d) on the masked object clouds after RANSAC.
+    icp_refine: bool = False
+    icp_max_distance: float = 0.01
+    # Largest half-size (pixels) of the window grown around the hand-mask centre until depth is valid.
+    hand_max_window: int = 40
+    # What a step whose rigid fit fails entirely does: "raise" TrackingFailed (default) or "identity"
+    # (identity motion, flagged weak, with a warning).
+    on_failure: Literal["raise", "identity"] = "raise"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if int(self.frames) != self.frames or self.frames < 2:
+            raise InvalidConfig(f"frames must be an integer >= 2, got {self.frames!r}")
+        if not self.ransac_threshold > 0:
+            raise InvalidConfig(f"ransac_threshold must be > 0 metres, got {self.ransac_threshold!r}")
+        if self.on_failure not in ("raise", "identity"):
+            raise InvalidConfig(f"on_failure must be 'raise' or 'identity', got {self.on_failure!r}")
+        if self.crop_margin is not None and self.crop_margin < 0:
+            raise InvalidConfig(f"crop_margin must be None or >= 0 pixels, got {self.crop_margin!r}")
+        if self.crop_margin_tight < 0 or self.crop_target < 0:
+            raise InvalidConfig("crop_margin_tight and crop_target must be >= 0 pixels")
+        if self.refine_min_pixels < 0 or not (self.refine_max_rotation > 0 and self.refine_max_translation > 0):
+            raise InvalidConfig("refine_min_pixels must be >= 0 and refine_max_rotation/translation > 0")
+        if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
+            raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
+
+    def to_dict(self) -> dict[str, object]:
+        d = dataclasses.asdict(self)
+        d["method_options"] = dict(self.method_options)
+        d["refine_options"] = dict(self.refine_options)
+        return d

@@ -1,0 +1,156 @@
+"""Acceptance of the direct refinement: a textured cylinder's spin (observable only photometrically), the held-out
+agreement check (direct_alignment.photometric_agreement) and its use in extract_trajectory."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ditto_core.trajectory as trajectory
+from ditto_core.camera import Intrinsics, lift_depth
+from ditto_core.direct_alignment import DirectRefinement, motion_change, photometric_agreement, refine_motion_direct
+from ditto_core.recording import MaskKind
+from ditto_core.rigid import rotation_angle
+from tests.core.synth import small_sequence
+
+Z0, RADIUS, HALF_LENGTH = 0.45, 0.04, 0.1  # cylinder along the camera's x axis through (0, 0, Z0), metres
+K = Intrinsics(fx=300.0, fy=300.0, cx=160.0, cy=120.0, width=320, height=240)
+
+
+def _spin(phi: float) -> np.ndarray:
+    """(4, 4) turn by ``phi`` rad about the cylinder's own axis (camera frame)."""
+    c, s = np.cos(phi), np.sin(phi)
+    T = np.eye(4)
+    T[1:3, 1:3] = [[c, -s], [s, c]]
+    T[1:3, 3] = -T[1:3, 1:3] @ np.array([0.0, Z0]) + np.array([0.0, Z0])
+    return T
+
+
+def _cylinder(phi: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ray-cast grey image, depth (1 mm noise) and mask of the cylinder turned by ``phi`` about its axis.
+
+    Its texture depends on the angle about the axis (streaks along it, like the benchmark's paper roll) and its
+    shading on the normal under a light fixed in the camera, so the turn leaves the depth unchanged: only the
+    texture observes it."""
+    vv, uu = np.mgrid[0 : K.height, 0 : K.width].astype(np.float64)
+    dx, dy = (uu - K.cx) / K.fx, (vv - K.cy) / K.fy
+    a = dy**2 + 1.0
+    disc = Z0**2 - a * (Z0**2 - RADIUS**2)
+    t = (Z0 - np.sqrt(np.maximum(disc, 0.0))) / a
+    mask = (disc > 0) & (np.abs(t * dx) < HALF_LENGTH)
+    y, z = t * dy, t
+    theta = np.arctan2(y, z - Z0)
+    s = theta + phi  # texture coordinate: the turn by phi moves the surface point at s to theta = s - phi
+    tex = 0.5 + 0.25 * np.sin(9 * s) + 0.15 * np.sin(23 * s + 0.7) + 0.1 * np.sin(4 * s + 30 * t * dx)
+    n = np.stack([np.zeros_like(y), y, z - Z0]) / RADIUS
+    light = np.array([0.3, -0.5, -0.81]) / np.linalg.norm([0.3, -0.5, -0.81])
+    shade = 0.5 + 0.5 * np.clip(np.einsum("i,ihw->hw", light, n), 0.0, 1.0)
+    gray = np.where(mask, 255.0 * tex * shade, 40.0).astype(np.float32)
+    rng = np.random.default_rng(seed)
+    depth = np.where(mask, z + rng.normal(0.0, 0.001, z.shape), np.nan).astype(np.float32)
+    return gray, depth, mask
+
+
+@pytest.fixture(scope="module")
+def cylinder() -> dict[str, object]:
+    phi = 0.08
+    ga, da, ma = _cylinder(0.0, 1)
+    gb, db, mb = _cylinder(phi, 2)
+    return {"ga": ga, "da": da, "ma": ma, "gb": gb, "db": db, "mb": mb, "true": _spin(phi)}
+
+
+def test_the_spin_leaves_the_depth_unchanged(cylinder: dict[str, object]) -> None:
+    ok = cylinder["ma"] & cylinder["mb"]  # type: ignore[operator]
+    assert np.array_equal(cylinder["ma"], cylinder["mb"])
+    assert np.nanmax(np.abs(cylinder["da"][ok] - cylinder["db"][ok])) < 0.01  # type: ignore[index]
+    # the image does change: the texture turns with the cylinder
+    assert np.mean(np.abs(cylinder["ga"][ok] - cylinder["gb"][ok])) > 10  # type: ignore[index]
+
+
+def test_refined_spin_is_not_worse_than_the_start(cylinder: dict[str, object]) -> None:
+    true = cylinder["true"]
+    assert isinstance(true, np.ndarray)
+    pts, _ = lift_depth(cylinder["da"], K, cylinder["ma"])  # type: ignore[arg-type]
+    c = pts.mean(axis=0)
+    for extra in (0.02, -0.03):  # the start turned too far / not far enough about the axis (null space of depth)
+        start = _spin(extra) @ true
+        r0, _ = motion_change(start, true, c)
+        ref = refine_motion_direct(
+            cylinder["ga"], cylinder["da"], cylinder["ma"], cylinder["gb"], cylinder["db"], cylinder["mb"],  # type: ignore[arg-type]
+            K, start,
+        )  # fmt: skip
+        r1, t1 = motion_change(ref.T_b_a, true, c)
+        # the shading fixed in the camera (it does not turn with the texture) leaves a bias of ~0.005 rad
+        assert r1 < 0.4 * r0 and r1 < 0.008 and t1 < 0.001, (extra, r0, r1, t1)
+
+
+def test_held_out_agreement_prefers_the_true_spin(cylinder: dict[str, object]) -> None:
+    true = cylinder["true"]
+    assert isinstance(true, np.ndarray)
+    cands = [true, _spin(0.03) @ true, _spin(-0.03) @ true, np.eye(4)]
+    scores, n = photometric_agreement(
+        cylinder["ga"],
+        cylinder["da"],
+        cylinder["ma"],
+        cylinder["gb"],
+        cylinder["mb"],
+        K,
+        cands,  # type: ignore[arg-type]
+    )
+    assert n > 1000
+    assert scores[0] > 0.95 and all(scores[0] > s + 0.05 for s in scores[1:]), scores
+    # the pixels the refinement used are held out, and the interior margin excludes the silhouette
+    sample = np.argwhere(cylinder["ma"])[:, ::-1][::2]  # type: ignore[call-overload]
+    _, n_held = photometric_agreement(
+        cylinder["ga"],
+        cylinder["da"],
+        cylinder["ma"],
+        cylinder["gb"],
+        cylinder["mb"],
+        K,
+        cands,
+        exclude=sample,  # type: ignore[arg-type]
+    )
+    assert 0.3 * n < n_held < 0.7 * n
+    empty = np.zeros_like(cylinder["ma"])
+    nan, zero = photometric_agreement(cylinder["ga"], cylinder["da"], empty, cylinder["gb"], cylinder["mb"], K, [true])  # type: ignore[arg-type]
+    assert zero == 0 and np.isnan(nan[0])
+
+
+def _errors(seq: object, traj: object) -> list[float]:
+    P, fr = traj.poses(), traj.frames  # type: ignore[attr-defined]
+    T = seq.T_cam_body  # type: ignore[attr-defined]
+    return [
+        rotation_angle((P[k + 1] @ np.linalg.inv(P[k]))[:3, :3] @ (T[fr[k + 1]] @ np.linalg.inv(T[fr[k]]))[:3, :3].T)
+        for k in range(len(fr) - 1)
+    ]
+
+
+def test_a_refinement_the_held_out_pixels_disagree_with_is_rejected(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A refinement that spins the flow estimate by 0.05 rad (inside the 0.1 rad divergence guard) is dropped:
+    the step keeps the flow + RANSAC estimate; without the check it would be accepted."""
+    seq = small_sequence(seed=3)
+    rec = seq.recording
+    calls: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def wrong(gray_a, depth_a, mask_a, gray_b, depth_b, mask_b, K, T_b_a, **kw):  # type: ignore[no-untyped-def]
+        pts, _ = lift_depth(depth_a, K, mask_a)
+        c = pts.mean(axis=0)
+        R = _spin(0.05)[:3, :3]
+        D = np.eye(4)
+        D[:3, :3], D[:3, 3] = R, c - R @ c
+        calls.append((mask_a.copy(), mask_b.copy()))
+        return DirectRefinement(D @ T_b_a, int(mask_a.sum()), int(mask_a.sum()), 1, 1.0, 0.0)
+
+    flow = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine=False))
+    monkeypatch.setattr(trajectory, "refine_motion_direct", wrong)
+    checked = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, retrack_disputed=0))
+    assert calls
+    e_flow, e_checked = _errors(seq, flow), _errors(seq, checked)
+    assert max(e_checked) <= max(e_flow) + 1e-9 and max(e_checked) < 0.02, (e_flow, e_checked)
+    # every rejected object-only refinement was retried with the hand holding it, where both frames have one
+    hand = [rec.mask(MaskKind.HAND, f) for f in checked.frames]
+    if all(h is not None and h.any() for h in hand):
+        assert any(int(a.sum()) > int(calls[0][0].sum()) for a, _ in calls[1:])
+    unchecked = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine_validate=False))
+    assert max(_errors(seq, unchecked)) > 0.04  # the test can fail: the wrong refinement would be kept
