@@ -23,7 +23,7 @@ from ditto_core.errors import DittoError, InvalidConfig
 from ditto_core.recording import MaskKind, Recording
 from server.jobs.runner import Progress, WorkerContext
 from server.services import media
-from server.services.demos import import_recording, store_live
+from server.services.ingest import import_recording, store_live
 from server.services.recordings import bad_frames, demo_recording, live_recording
 from storage.gc import schedule_gc
 from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource, Run, Trajectory, WarpResult, utcnow

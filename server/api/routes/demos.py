@@ -12,6 +12,7 @@ from server.api.deps import BackendDep, BlobsDep, Id, Index, Limit, Offset, Read
 from server.api.routes._blobs import IMAGE_RESPONSES, IMMUTABLE, REVALIDATE, blob_response, cached_response
 from server.errors import PayloadTooLarge, RequestInvalid, UnsupportedMediaType
 from server.services import demos as svc
+from server.services import ingest
 from server.services import jobs as jobs_svc
 from server.services.media import DEPTH_SCALE_M
 from server.services.uploads import receive_upload
@@ -58,7 +59,7 @@ async def upload_demo(request: Request, state: StateDep) -> schemas.DemoPublic:
     """Upload a demonstration; it is validated completely before anything is stored."""
     upload = await receive_upload(dict(request.headers), request.stream(), settings=state.settings)
     demo_id = await run_in_threadpool(
-        svc.import_upload, upload, db=state.db, blobs=state.blobs, settings=state.settings
+        ingest.import_upload, upload, db=state.db, blobs=state.blobs, settings=state.settings
     )
 
     def _read() -> schemas.DemoPublic:

@@ -15,7 +15,7 @@ from server.api.deps import BackendDep, BlobsDep, Id, SessionDep, StateDep
 from server.api.routes._blobs import IMAGE_RESPONSES, blob_response
 from server.api.routes.demos import ERRORS
 from server.errors import NotFound, PayloadTooLarge, UnsupportedMediaType
-from server.services import demos as demo_svc
+from server.services import ingest
 from server.services import jobs as jobs_svc
 from server.services import results as svc
 from server.services.media import DEPTH_SCALE_M
@@ -86,7 +86,7 @@ async def create_live(request: Request, state: StateDep) -> schemas.LivePublic |
         )
     upload = await receive_upload(dict(request.headers), request.stream(), settings=state.settings)
     live_id = await run_in_threadpool(
-        demo_svc.import_live_upload, upload, db=state.db, blobs=state.blobs, settings=state.settings
+        ingest.import_live_upload, upload, db=state.db, blobs=state.blobs, settings=state.settings
     )
 
     def _read() -> schemas.LivePublic:

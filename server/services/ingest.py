@@ -1,0 +1,289 @@
+"""Importing a recording into the blob store + database: a demonstration (every frame, its masks) or a live
+view (its first frame). Every frame is read and validated before one short transaction inserts the rows; a
+failure removes the blobs the import created, so nothing is half-written."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ditto_core.errors import DittoError, InvalidRecording
+from ditto_core.recording import MaskKind, Recording
+from server.services import media
+from server.services.uploads import (
+    SavedUpload,
+    check_zip,
+    classify_upload,
+    episode_root,
+    make_workdir,
+    remove_tree,
+    safe_extract,
+)
+from server.settings import Settings
+from storage.blobs import BlobStore
+from storage.db import Database
+from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource, utcnow
+
+__all__ = [
+    "EncodedRecording",
+    "encode_recording",
+    "load_upload",
+    "import_recording",
+    "import_upload",
+    "import_live_upload",
+    "store_live",
+]
+
+
+Progress = Callable[[float, str], None]
+
+
+@dataclass
+class EncodedFrame:
+    index: int
+    rgb_sha: str
+    depth_sha: str
+    thumb_sha: str
+    masks: dict[str, str] = field(default_factory=dict)  # kind -> sha
+
+
+@dataclass
+class EncodedRecording:
+    """A recording written to the blob store, not yet in the database; ``created`` lists new blobs."""
+
+    recording: Recording
+    frames: list[EncodedFrame]
+    created: list[str]
+
+    def discard(self, blobs: BlobStore) -> None:
+        for sha in self.created:
+            blobs.delete(sha)
+
+
+def encode_recording(
+    rec: Recording,
+    *,
+    blobs: BlobStore,
+    settings: Settings,
+    max_frames: int | None = None,
+    masks: bool = True,
+    progress: Progress | None = None,
+) -> EncodedRecording:
+    """Read **every** frame (full validation) and store RGB, depth, thumbnail and masks as blobs.
+
+    Any failure removes the blobs this call created and raises :class:`InvalidRecording`.
+    """
+    K = rec.intrinsics
+    shape = (K.height, K.width)
+    n = rec.num_frames if max_frames is None else min(rec.num_frames, max_frames)
+    out = EncodedRecording(recording=rec, frames=[], created=[])
+
+    def put(data: bytes) -> str:
+        sha, created = blobs.put_bytes(data)
+        if created:
+            out.created.append(sha)
+        return sha
+
+    def encode_one(i: int) -> EncodedFrame:
+        where = f"{rec.source}: frame {i}"
+        try:
+            rgb = np.asarray(rec.rgb(i))
+            depth = np.asarray(rec.depth(i))
+        except DittoError:
+            raise
+        except Exception as exc:  # a loader failing on damaged data is still the upload's fault
+            raise InvalidRecording(f"{where}: unreadable ({type(exc).__name__}: {exc})") from None
+        if rgb.shape != (*shape, 3) or rgb.dtype != np.uint8:
+            raise InvalidRecording(
+                f"{where}: rgb is {rgb.shape} {rgb.dtype}, expected ({shape[0]}, {shape[1]}, 3) uint8"
+            )
+        if depth.shape != shape:
+            raise InvalidRecording(
+                f"{where}: depth is {depth.shape[1] if depth.ndim > 1 else '?'}x{depth.shape[0]}, "
+                f"rgb is {shape[1]}x{shape[0]}"
+            )
+        ef = EncodedFrame(
+            index=i,
+            rgb_sha=put(media.encode_rgb(rgb)),
+            depth_sha=put(media.encode_depth(depth)),
+            thumb_sha=put(media.encode_thumbnail(rgb, settings.thumbnail_width)),
+        )
+        if masks:
+            for kind in MaskKind:
+                try:
+                    m = rec.mask(kind, i)
+                except DittoError:
+                    raise
+                except Exception as exc:
+                    raise InvalidRecording(f"{where}: unreadable {kind.value} mask ({exc})") from None
+                if m is None:
+                    continue
+                m = np.asarray(m, dtype=bool)
+                if m.shape != shape:
+                    raise InvalidRecording(f"{where}: {kind.value} mask is {m.shape}, expected {shape}")
+                if m.any():
+                    ef.masks[kind.value] = put(media.encode_mask(m))
+        return ef
+
+    # A few threads (OpenCV's PNG codec releases the GIL); only that many frames are in memory at once.
+    try:
+        with ThreadPoolExecutor(max_workers=max(1, settings.import_threads), thread_name_prefix="import") as ex:
+            try:
+                for ef in ex.map(encode_one, range(n)):
+                    out.frames.append(ef)
+                    i = ef.index
+                    if progress is not None and (i % 10 == 0 or i == n - 1):
+                        progress((i + 1) / n, f"stored frame {i + 1}/{n}")
+            except BaseException:
+                ex.shutdown(wait=True, cancel_futures=True)
+                raise
+    except BaseException:
+        out.discard(blobs)
+        raise
+    return out
+
+
+def load_upload(upload: SavedUpload, *, settings: Settings, workdir: Path) -> Recording:
+    """Unpack (zip) or open (npz) a saved upload with :func:`ditto_core.io.load_recording`."""
+    from ditto_core.io import load_recording
+
+    kind = classify_upload(upload)
+    label = upload.filename or "upload"
+    if kind == "npz":
+        check_zip(upload.path, settings=settings, label=label).close()  # npz is a zip: same bomb checks
+        target = workdir / "recording.npz"
+        upload.path.replace(target)
+        try:
+            return load_recording(target)
+        except DittoError as exc:
+            raise InvalidRecording(str(exc).replace(str(target), label)) from None
+    extracted = workdir / "episode"
+    extracted.mkdir()
+    safe_extract(upload.path, extracted, settings=settings, label=label)
+    upload.cleanup()
+    root = episode_root(extracted)
+    try:
+        return load_recording(root)
+    except DittoError as exc:
+        raise InvalidRecording(_relabel(str(exc), root, label)) from None
+
+
+def _relabel(msg: str, root: Path, label: str) -> str:
+    """Replace private temp paths in a core message by the upload's name."""
+    return msg.replace(str(root), label)
+
+
+def _intr(obj: Demo | LiveScene, rec: Recording) -> None:
+    K = rec.intrinsics
+    obj.width, obj.height, obj.fx, obj.fy, obj.cx, obj.cy = K.width, K.height, K.fx, K.fy, K.cx, K.cy
+
+
+def import_recording(
+    rec: Recording,
+    *,
+    db: Database,
+    blobs: BlobStore,
+    settings: Settings,
+    name: str,
+    task: str | None = None,
+    is_sample: bool = False,
+    progress: Progress | None = None,
+) -> int:
+    """Validate and store every frame, then insert Demo + Frames + Masks in one short transaction."""
+    enc = encode_recording(rec, blobs=blobs, settings=settings, progress=progress)
+    try:
+        with db.write() as s:
+            ts = rec.time_steps
+            demo = Demo(
+                name=name[:200],
+                task=task,
+                layout=rec.layout,
+                is_sample=is_sample,
+                num_frames=len(enc.frames),
+                t_start=ts.t_start,
+                t_stop=ts.t_stop,
+                redirect={str(k): int(v) for k, v in dict(ts.redirect).items()},
+            )
+            _intr(demo, rec)
+            s.add(demo)
+            s.flush()
+            frames = [
+                Frame(demo_id=demo.id, index=f.index, rgb_sha=f.rgb_sha, depth_sha=f.depth_sha, thumb_sha=f.thumb_sha)
+                for f in enc.frames
+            ]
+            s.add_all(frames)
+            s.flush()
+            now = utcnow()
+            s.add_all(
+                Mask(frame_id=fr.id, kind=k, source=MaskSource.IMPORTED.value, sha=sha, updated_at=now)
+                for fr, f in zip(frames, enc.frames, strict=True)
+                for k, sha in f.masks.items()
+            )
+            demo_id = demo.id
+    except BaseException:
+        enc.discard(blobs)
+        raise
+    return demo_id
+
+
+def import_upload(upload: SavedUpload, *, db: Database, blobs: BlobStore, settings: Settings) -> int:
+    """An uploaded .zip/.npz -> a new demo id. Nothing is left behind when it fails."""
+    workdir = make_workdir(settings)
+    try:
+        rec = load_upload(upload, settings=settings, workdir=workdir)
+        name = Path(upload.filename or "demo").stem or "demo"
+        return import_recording(rec, db=db, blobs=blobs, settings=settings, name=name)
+    finally:
+        upload.cleanup()
+        remove_tree(workdir)
+
+
+def import_live_upload(upload: SavedUpload, *, db: Database, blobs: BlobStore, settings: Settings) -> int:
+    """An uploaded live observation -> a LiveScene id (its first frame is stored)."""
+    workdir = make_workdir(settings)
+    try:
+        rec = load_upload(upload, settings=settings, workdir=workdir)
+        return store_live(rec, db=db, blobs=blobs, settings=settings, name=Path(upload.filename or "live").stem)
+    finally:
+        upload.cleanup()
+        remove_tree(workdir)
+
+
+def store_live(
+    rec: Recording,
+    *,
+    db: Database,
+    blobs: BlobStore,
+    settings: Settings,
+    name: str,
+    source: LiveSource = LiveSource.UPLOAD,
+    task: str | None = None,
+    seed: int | None = None,
+    state: dict[str, object] | None = None,
+) -> int:
+    enc = encode_recording(rec, blobs=blobs, settings=settings, max_frames=1, masks=False)
+    try:
+        with db.write() as s:
+            f = enc.frames[0]
+            live = LiveScene(
+                name=(name or "live")[:200],
+                source=source.value,
+                task=task,
+                seed=seed,
+                num_frames=1,
+                rgb_sha=f.rgb_sha,
+                depth_sha=f.depth_sha,
+                thumb_sha=f.thumb_sha,
+                state=dict(state or {}),
+            )
+            _intr(live, rec)
+            s.add(live)
+            s.flush()
+            return live.id
+    except BaseException:
+        enc.discard(blobs)
+        raise
