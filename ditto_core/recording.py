@@ -86,7 +86,10 @@ class Recording:
         """Like :meth:`mask` but raises :class:`InvalidRecording` when absent or empty."""
         m = self.mask(kind, i)
         if m is None:
-            raise InvalidRecording(f"{self.source}: no {MaskKind(kind).value} mask for frame {i}")
+            raise InvalidRecording(
+                f"{self.source}: no {MaskKind(kind).value} mask for frame {i} "
+                "(segment the recording first: `ditto segment EPISODE_DIR`, or draw the mask in the web UI)"
+            )
         if not m.any():
             raise InvalidRecording(f"{self.source}: the {MaskKind(kind).value} mask of frame {i} is empty")
         return m
