@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -87,6 +88,20 @@ class Track:
         return p @ T[:3, :3].T + T[:3, 3]
 
 
+@lru_cache(maxsize=16)
+def _disc_rectangles(r: int) -> tuple[np.ndarray, ...]:
+    """Rectangles whose union is OpenCV's (2r+1)^2 ellipse kernel, one per distinct row half-width ``w``:
+    ``2w+1`` wide, as tall as the (contiguous: convex, symmetric) rows at least that wide. OpenCV dilates
+    by a rectangle separably, by a disc at the cost of its row count per pixel."""
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)).astype(bool)
+    half = np.array([int(np.nonzero(row)[0].max()) - r if row.any() else -1 for row in disc])
+    out = []
+    for w in sorted({int(x) for x in half if x >= 0}):
+        h = int(np.abs(np.nonzero(half >= w)[0] - r).max())
+        out.append(cv2.getStructuringElement(cv2.MORPH_RECT, (2 * w + 1, 2 * h + 1)))
+    return tuple(out)
+
+
 def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
     """(H, W) bool ``mask`` dilated by a disc of radius ``r`` px."""
     if r <= 0 or not mask.any():
@@ -95,9 +110,12 @@ def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
     bx, by, bw, bh = cv2.boundingRect(mask.astype(np.uint8))  # dilate only the bounding box (+ r): cheap
     y0, y1 = max(by - r, 0), min(by + bh + r, h)
     x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    crop = mask[y0:y1, x0:x1].astype(np.uint8)
+    grown = np.zeros_like(crop)
+    for k in _disc_rectangles(r):  # the disc as a union of rectangles: same pixels, ~2x cheaper for r = 25
+        grown |= cv2.dilate(crop, k, borderValue=0)
     out = np.zeros_like(mask, dtype=bool)
-    out[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), k, borderValue=0).astype(bool)
+    out[y0:y1, x0:x1] = grown.astype(bool)
     return out
 
 
