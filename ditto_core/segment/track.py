@@ -113,7 +113,7 @@ def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
     crop = mask[y0:y1, x0:x1].astype(np.uint8)
     grown = np.zeros_like(crop)
     for k in _disc_rectangles(r):  # the disc as a union of rectangles: same pixels, ~2x cheaper for r = 25
-        grown |= cv2.dilate(crop, k, borderValue=0)
+        grown |= np.asarray(cv2.dilate(crop, k, borderValue=0), dtype=np.uint8)
     out = np.zeros_like(mask, dtype=bool)
     out[y0:y1, x0:x1] = grown.astype(bool)
     return out
