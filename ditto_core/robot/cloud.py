@@ -9,7 +9,7 @@ import numpy as np
 
 from ditto_core.camera import Intrinsics
 
-__all__ = ["voxel_downsample", "estimate_normals", "FreeSpace"]
+__all__ = ["voxel_downsample", "estimate_normals", "FreeSpace", "mass_centre_estimate"]
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -24,6 +24,32 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     keys = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]  # one integer per cell: 1-D unique is fast
     _, idx = np.unique(keys, return_index=True)
     return p[np.sort(idx)]
+
+
+def mass_centre_estimate(points: np.ndarray, *, percentile: float = 2.0, angle_steps: int = 45) -> np.ndarray:
+    """(3,) the mass centre of an object from its (N, 3) single-view cloud (+z up, metres), for a uniform solid.
+
+    The cloud's mean leans towards the faces the camera sees; an object standing on the table is seen from above,
+    so its top covers its whole footprint: the centre is the middle of the footprint's smallest-area bounding
+    rectangle (extents from the ``percentile`` to the 100 - ``percentile`` percentile, over ``angle_steps``
+    orientations in 90 deg), at the middle of the cloud's height range.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) == 0:
+        return np.full(3, np.nan)
+    xy = p[:, :2] - p[:, :2].mean(axis=0)
+    best: tuple[float, np.ndarray] | None = None
+    for a in np.linspace(0.0, np.pi / 2, angle_steps, endpoint=False):
+        axes = np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+        lo, hi = np.percentile(xy @ axes.T, [percentile, 100 - percentile], axis=0)
+        area = float(np.prod(hi - lo))
+        if best is None or area < best[0]:
+            best = (area, (0.5 * (lo + hi)) @ axes)
+    assert best is not None
+    c = p[:, :2].mean(axis=0) + best[1]
+    zlo, zhi = np.percentile(p[:, 2], [percentile, 100 - percentile])
+    return np.array([c[0], c[1], 0.5 * (zlo + zhi)])
 
 
 def estimate_normals(points: np.ndarray, viewpoint: np.ndarray, *, k: int = 16) -> np.ndarray:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ditto_core.errors import InvalidConfig, MissingWeights, NoReachableGrasp
-from ditto_core.robot.cloud import FreeSpace, estimate_normals, voxel_downsample
+from ditto_core.robot.cloud import FreeSpace, estimate_normals, mass_centre_estimate, voxel_downsample
 from ditto_core.weights import resolve_weight_file
 
 __all__ = [
@@ -36,6 +36,8 @@ __all__ = [
     "estimate_normals",
     "sample_antipodal_grasps",
     "rank_grasps",
+    "closing_line_offset",
+    "mass_centre_estimate",
     "ContactGraspNet",
     "voxel_downsample",
     "FreeSpace",
@@ -92,6 +94,11 @@ class GraspConfig:
     edge_probe: float = 0.003  # metres beyond the side's outermost contact point where free space is probed
     edge_hidden_margin: float = 0.005  # a probe this far behind the observed surface counts as hidden (unknown)
     rank_quality_weight: float = 0.05  # metres of hand distance one unit of quality is worth
+    # metres of hand distance one metre of closing-line offset from the object's estimated mass centre costs (when
+    # the ranking is given a centre: the run gives it where the trajectory lifts the object, so the grasp carries
+    # its weight): a closing line far off the centre holds it with a torque about the grasp axis and pinches its
+    # edge or corner, which turns and shifts the object as the fingers close (plug_charger, docs/robot.md)
+    rank_centre_weight: float = 1.0
     part_gap: float = 0.012  # a gap this wide along the closing axis separates two graspable parts
     pad_straddle: float = 0.3  # contact points needed on both sides of the pad centre, this share of its half width
     # grasps on one part of a column: "fallback" (only when the object offers no grasp across a whole column,
@@ -398,13 +405,26 @@ def _seen_edge(
     return not bool(free_space.hidden(probes, margin=cfg.edge_hidden_margin).any())
 
 
+def closing_line_offset(grasp: Grasp, centre: np.ndarray) -> float:
+    """Metres between the point ``centre`` (3,) and the grasp's closing line (through the tcp along the tool's +y)."""
+    y = grasp.T_frame_tcp[:3, 1]
+    d = np.asarray(centre, dtype=np.float64) - grasp.position
+    return float(np.linalg.norm(d - (d @ y) * y))
+
+
 def rank_grasps(
-    grasps: list[Grasp], *, hand_position: np.ndarray | None, config: GraspConfig | None = None
+    grasps: list[Grasp],
+    *,
+    hand_position: np.ndarray | None,
+    config: GraspConfig | None = None,
+    centre: np.ndarray | None = None,
 ) -> list[Grasp]:
     """Order grasps by distance to the warped hand position (paper: the affordance step), ties by quality.
 
     The key is ``|p_grasp - p_hand| + w (1 - quality)`` with ``w = rank_quality_weight`` metres; without a
-    hand position the order is by quality. Raises :class:`NoReachableGrasp` when ``grasps`` is empty.
+    hand position the order is by quality. ``centre`` (3,): the object's estimated mass centre
+    (:func:`mass_centre_estimate`); the key then adds ``rank_centre_weight`` times the closing line's offset from it
+    (:func:`closing_line_offset`). Raises :class:`NoReachableGrasp` when ``grasps`` is empty.
     """
     cfg = config or GraspConfig()
     if not grasps:
@@ -412,12 +432,17 @@ def rank_grasps(
             "no collision-free antipodal grasp on the object: the object may be wider than the 8 cm stroke, "
             "too thin, or surrounded by obstacles"
         )
+
+    def centre_cost(g: Grasp) -> float:
+        return 0.0 if centre is None else cfg.rank_centre_weight * closing_line_offset(g, centre)
+
     if hand_position is None:
-        return sorted(grasps, key=lambda g: -g.quality)
+        if centre is None:
+            return sorted(grasps, key=lambda g: -g.quality)
+        return sorted(grasps, key=lambda g: cfg.rank_quality_weight * (1 - g.quality) + centre_cost(g))
     h = np.asarray(hand_position, dtype=np.float64)
-    return sorted(
-        grasps, key=lambda g: float(np.linalg.norm(g.position - h)) + cfg.rank_quality_weight * (1 - g.quality)
-    )
+    w = cfg.rank_quality_weight
+    return sorted(grasps, key=lambda g: float(np.linalg.norm(g.position - h)) + w * (1 - g.quality) + centre_cost(g))
 
 
 class ContactGraspNet:

@@ -185,6 +185,7 @@ class MotionPlan:
     joint_margin: float = float("nan")  # radians: the smallest distance to a joint limit along the whole plan
     grasp_opening: float = 0.08  # metres between the pads on the approach and at the release
     drop_height: float = 0.0  # metres the object falls from an early release above its goal (0: none)
+    approach_in_s: float = 0.0  # seconds at the end of ``approach`` that are the straight move in from the pre-grasp
 
 
 def _posture_seeds(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> list[np.ndarray]:
@@ -465,6 +466,7 @@ def plan_motion(
             tried=tried,
             rejections=rejections,
             joint_margin=float(best[0]),
+            approach_in_s=inward.duration,
         )
     reasons = ", ".join(f"{k}: {v}" for k, v in rejections.items()) or "no candidates"
     raise NoReachableGrasp(

@@ -48,6 +48,11 @@ class ExecConfig:
     # when the fingers close this much further per finger than at the grasp, or stay off it this long
     slip_closure: float = 0.003
     slip_time: float = 0.15
+    # the hand closed to less than this fraction of the planned width (the object's width between the contact
+    # patches, measured on the cloud) pinched an edge or a corner, not the faces it was planned on: the fingers slid
+    # past them as the object turned (plug_charger: 17-34 mm on 50-66 mm planned, ratios 0.35-0.51; grips held as
+    # planned close to 0.62 (a squeezed sponge) .. 1.0); the hand re-opens and backs out (a re-grasp)
+    min_closed_ratio: float = 0.55
 
 
 @dataclass
@@ -65,6 +70,9 @@ class ExecutionResult:
     wall_time_render: float = 0.0
     frames: list[np.ndarray] = field(default_factory=list)
     grasp_contacts: list[str] = field(default_factory=list)
+    # the grasp failed at the close (missed, pinched an edge or corner) and the hand re-opened and backed out to the
+    # pre-grasp: the next ranked grasp can be tried from here
+    backed_out: bool = False
 
 
 class _Sim:
@@ -152,6 +160,26 @@ class _Sim:
         q = self.q_target
         for _ in range(int(np.ceil(seconds / self.dt))):
             self.step(q, grip)
+
+
+class _Backward:
+    """``path`` run backwards from ``t_from`` to ``t_to`` seconds (the straight move in, undone)."""
+
+    def __init__(self, path: TimedPath, t_from: float, t_to: float) -> None:
+        self.path, self.t_from = path, t_from
+        self.duration = max(t_from - t_to, 0.0)
+
+    def sample(self, t: float) -> np.ndarray:
+        return self.path.sample(self.t_from - t)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return -self.path.velocity(self.t_from - t)
+
+
+def closed_as_planned(gap: float, width: float, cfg: ExecConfig) -> bool:
+    """Whether a hand closed to ``gap`` metres per finger holds an object planned ``width`` metres wide as planned
+    (``2 gap >= min_closed_ratio * width``; an unknown width (nan) passes)."""
+    return not np.isfinite(width) or 2 * gap >= cfg.min_closed_ratio * width
 
 
 class _SlipWatch:
@@ -277,13 +305,19 @@ def execute_plan(
     res.finger_gap = gap
     touching = _hand_touches(model, data, object_bodies)
     res.grasp_contacts = _finger_contacts(model, data)
-    if gap < cfg.min_finger_gap or not touching:
+    pinched = not closed_as_planned(gap, plan.grasp_width, cfg)
+    if gap < cfg.min_finger_gap or not touching or pinched:
         res.grasp_reason = f"the hand closed to {2 * gap * 1000:.1f} mm" + (
             "" if touching else " without both fingers touching the object"
         )
+        if touching and pinched and gap >= cfg.min_finger_gap:
+            res.grasp_reason += f" of the planned {plan.grasp_width * 1000:.0f} mm (an edge or corner pinch)"
         res.motion_reason = "not attempted"
         sim.hold(cfg.open_time, open_q)
         sim.set_stiffness(1.0)
+        if plan.approach_in_s > 0:  # back out along the straight move in, to the pre-grasp
+            back = _Backward(plan.approach, plan.approach.duration, plan.approach.duration - plan.approach_in_s)
+            res.backed_out = sim.follow(back, open_q, stop_error=cfg.max_tracking_error)  # type: ignore[arg-type]
         return _finish(res, sim, t_wall)
     res.grasp_ok = True
     report(0.45, "follow")
