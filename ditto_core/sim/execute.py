@@ -18,7 +18,7 @@ import numpy as np
 from ditto_core.robot.panda import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN
 from ditto_core.robot.plan import MotionPlan, TimedPath
 
-__all__ = ["ExecConfig", "ExecutionResult", "execute_plan"]
+__all__ = ["ExecConfig", "ExecutionResult", "execute_plan", "closed_as_planned"]
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import pytest
 from ditto_core.camera import Intrinsics
 from ditto_core.scenes import sample_scene
 from ditto_core.scenes.mjcf import apply_scene_state, joint_name, scene_to_mjcf
-from ditto_core.sim.run import _grow_3d
+from ditto_core.sim.perceive import _grow_3d
 
 
 @pytest.mark.parametrize("task", ["drawer_open", "cabinet_open"])
