@@ -48,7 +48,8 @@ class Attempts:
     result: ExecutionResult
     plan: MotionPlan
     regrasps: list[str] = field(default_factory=list)
-    physics_cpu_s: float = 0.0
+    physics_cpu_s: float = 0.0  # over all attempts
+    render_s: float = 0.0
     max_tracking_error: float = 0.0
 
 
@@ -67,7 +68,8 @@ def execute_with_regrasps(
     in the whole list.
     """
     res = execute(plan)
-    out = Attempts(res, plan, physics_cpu_s=res.wall_time_physics, max_tracking_error=res.max_tracking_error)
+    out = Attempts(res, plan, physics_cpu_s=res.wall_time_physics, render_s=res.wall_time_render)
+    out.max_tracking_error = res.max_tracking_error
     while res.backed_out and len(out.regrasps) < max_regrasps:
         first = out.plan.grasp_index + 1
         try:
@@ -79,5 +81,6 @@ def execute_with_regrasps(
         res = execute(out.plan)
         out.result = res
         out.physics_cpu_s += res.wall_time_physics
+        out.render_s += res.wall_time_render
         out.max_tracking_error = max(out.max_tracking_error, res.max_tracking_error)
     return out

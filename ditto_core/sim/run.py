@@ -338,7 +338,7 @@ def run_on_robot(
         metrics["grasp_centre_offset_m"] = closing_line_offset(ranked[plan.grasp_index], centre)
     metrics["sim_time_s"] = res.sim_time
     metrics["physics_cpu_s"] = att.physics_cpu_s
-    metrics["render_wall_s"] = res.wall_time_render
+    metrics["render_wall_s"] = att.render_s
     metrics["real_time_factor"] = res.sim_time / max(att.physics_cpu_s, 1e-9)
     metrics["max_tracking_error_rad"] = att.max_tracking_error
     metrics["finger_gap_m"] = res.finger_gap

@@ -38,7 +38,10 @@ def test_backing_out_runs_the_straight_move_in_backwards() -> None:
 
 
 def _results(*backed: bool) -> list[ExecutionResult]:
-    return [ExecutionResult(grasp_ok=not b, grasp_reason="pinch" if b else "", backed_out=b) for b in backed]
+    return [
+        ExecutionResult(grasp_ok=not b, grasp_reason="pinch" if b else "", backed_out=b, wall_time_physics=1.0)
+        for b in backed
+    ]
 
 
 def test_a_backed_out_grasp_is_replaced_by_the_next_ranked_one() -> None:
@@ -53,6 +56,7 @@ def test_a_backed_out_grasp_is_replaced_by_the_next_ranked_one() -> None:
     assert firsts == [2]  # the grasps after the failed rank 1
     assert att.plan.grasp_index == 4  # rank 2 of the list from rank 2 on
     assert att.result.grasp_ok and len(att.regrasps) == 1 and "rank 1: pinch" in att.regrasps[0]
+    assert att.physics_cpu_s == pytest.approx(2.0)  # both attempts' physics counted
 
 
 def test_regrasps_stop_at_the_limit_and_when_nothing_else_is_reachable() -> None:
