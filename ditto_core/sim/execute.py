@@ -307,7 +307,8 @@ def execute_plan(
     res.grasp_contacts = _finger_contacts(model, data)
     pinched = not closed_as_planned(gap, plan.grasp_width, cfg)
     if gap < cfg.min_finger_gap or not touching or pinched:
-        res.grasp_reason = f"the hand closed to {2 * gap * 1000:.1f} mm" + (
+        # a squeeze on nothing pushes the light fingers past their soft closed limit (gap < 0): report 0 mm
+        res.grasp_reason = f"the hand closed to {2 * max(gap, 0.0) * 1000:.1f} mm" + (
             "" if touching else " without both fingers touching the object"
         )
         if touching and pinched and gap >= cfg.min_finger_gap:
