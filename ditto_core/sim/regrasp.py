@@ -6,9 +6,6 @@ backs out to the pre-grasp. :func:`execute_with_regrasps` then plans the next ra
 (via the home posture, above the scene) and executes again, up to ``max_regrasps`` times. Only what the robot
 senses enters: the finger width and contacts; the object cloud and the warped trajectory are the run's (an object
 the failed close moved is not re-observed).
-
-Also here: :func:`max_tilt_deg` and :func:`max_lift`, what the warped trajectory does to the object, which select
-the grasp rules that apply (edge contacts, the mass-centre term of the ranking).
 """
 
 from __future__ import annotations
@@ -16,29 +13,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
-import numpy as np
-
 from ditto_core.errors import NoReachableGrasp
 from ditto_core.robot.plan import MotionPlan
 from ditto_core.sim.execute import ExecutionResult
 
-__all__ = ["Attempts", "execute_with_regrasps", "max_tilt_deg", "max_lift"]
-
-
-def max_tilt_deg(T_base_object: np.ndarray) -> float:
-    """Largest angle (deg) between the object's first and any later up direction, (T, 4, 4) poses in a +z-up frame:
-    how far the trajectory tilts it (a pour ~75-165 deg; carrying or turning it about the vertical ~0)."""
-    R = np.asarray(T_base_object)[:, :3, :3]
-    up0 = R[0].T @ np.array([0.0, 0.0, 1.0])  # the world's up in the object's first frame
-    c = np.einsum("tij,j->ti", R, up0)[:, 2]  # that direction carried by the object, its z in the world
-    return float(np.degrees(np.arccos(np.clip(c.min(), -1.0, 1.0))))
-
-
-def max_lift(T_base_object: np.ndarray) -> float:
-    """Metres the (T, 4, 4) poses (+z up) raise the object's origin above its first pose at most (0 for a drawer
-    pulled level): where it is lifted, the grasp carries its weight."""
-    z = np.asarray(T_base_object)[:, 2, 3]
-    return float(max(z.max() - z[0], 0.0))
+__all__ = ["Attempts", "execute_with_regrasps"]
 
 
 @dataclass

@@ -54,8 +54,9 @@ from ditto_core.robot.panda import ARM_JOINTS, FINGER_JOINTS, Q_HOME, PandaKinem
 from ditto_core.robot.plan import MotionPlan, PlanConfig, plan_motion
 from ditto_core.sim.execute import ExecConfig, execute_plan
 from ditto_core.sim.live import Q_UNFOLD, LiveScene
+from ditto_core.sim.object_motion import max_lift, max_tilt_deg
 from ditto_core.sim.perceive import DemoView, demo_labels, demo_object_view, live_object_mask
-from ditto_core.sim.regrasp import execute_with_regrasps, max_lift, max_tilt_deg
+from ditto_core.sim.regrasp import execute_with_regrasps
 from ditto_core.sim.render import Renderer
 from ditto_core.sim.scene import VIEWER_CAMERA
 from ditto_core.sim.success import TaskMonitor

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ditto_core.sim.run import max_tilt_deg
+from ditto_core.sim.object_motion import max_tilt_deg
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
