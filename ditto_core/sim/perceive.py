@@ -18,6 +18,21 @@ from ditto_core.errors import SegmentationFailed
 __all__ = ["DemoView", "demo_object_view", "demo_labels", "live_object_mask"]
 
 
+def _flood(tree: Any, coords: np.ndarray, added: np.ndarray, front: np.ndarray, link: float, *, rounds: int) -> None:
+    """Breadth-first growth over link-sized shells: marks in ``added`` (N,) every point of ``coords`` (N, 3), the
+    points of ``tree`` (a cKDTree over ``coords``), reachable from the (M, 3) ``front`` in steps of at most ``link``
+    metres, for at most ``rounds`` shells. ``added`` is updated in place."""
+    for _ in range(rounds):
+        if len(front) == 0:
+            break
+        hits = {j for lst in tree.query_ball_point(front, link) for j in lst}
+        new = np.array(sorted(j for j in hits if not added[j]), dtype=np.int64)
+        if len(new) == 0:
+            break
+        added[new] = True
+        front = coords[new]
+
+
 def _grow_3d(
     depth: np.ndarray, K: object, seed: np.ndarray, above: np.ndarray, centre: np.ndarray, *, radius: float, link: float
 ) -> np.ndarray:
@@ -41,15 +56,7 @@ def _grow_3d(
     added = np.zeros(len(pc), dtype=bool)
     tree_c = cKDTree(pc)
     front = ps[np.linalg.norm(ps - centre, axis=1) < radius + link]
-    for _ in range(50):  # breadth-first over link-sized shells
-        if len(front) == 0:
-            break
-        hits = {j for lst in tree_c.query_ball_point(front, link) for j in lst}
-        new = np.array(sorted(j for j in hits if not added[j]), dtype=np.int64)
-        if len(new) == 0:
-            break
-        added[new] = True
-        front = pc[new]
+    _flood(tree_c, pc, added, front, link, rounds=50)
     out[pixc[added, 1], pixc[added, 0]] = True
     return out
 
@@ -147,16 +154,7 @@ def _grow_labelled(points: np.ndarray, labels: np.ndarray, link: float) -> np.nd
     tree = cKDTree(points[idx])
     added = np.zeros(len(idx), dtype=bool)
     added[labels[idx] == 1] = True
-    front = points[idx[added]]
-    for _ in range(300):
-        if len(front) == 0:
-            break
-        hits = {j for lst in tree.query_ball_point(front, link) for j in lst}
-        new = np.array(sorted(j for j in hits if not added[j]), dtype=np.int64)
-        if len(new) == 0:
-            break
-        added[new] = True
-        front = points[idx[new]]
+    _flood(tree, points[idx], added, points[idx[added]], link, rounds=300)
     out = np.zeros(len(points), dtype=bool)
     out[idx[added]] = True
     return out
