@@ -195,7 +195,7 @@ def test_viewer_marks_frame_bad_in_database_and_shows_warp(stored: tuple[Setting
         assert handle.toggle_bad() is False
         handle.show_warp(ids["warp"])
         assert handle.selection.warp_id == ids["warp"]
-        assert handle._viewer.g_warp.value.startswith(f"{ids['warp']}:")  # type: ignore[union-attr]
+        assert handle._viewer.controls.warp.value.startswith(f"{ids['warp']}:")  # type: ignore[union-attr]
         for name in ("/live/cloud", "/warp/blended", "/warp/object_anchored", "/warp/secondary_anchored", "/warp/hand"):
             assert name in handle.nodes, f"missing scene node {name}: {sorted(handle.nodes)}"
         assert "/demo/cloud" not in handle.nodes and "/traj/frames" not in handle.nodes
@@ -285,7 +285,8 @@ def test_viewer_builds_the_robot_scene_from_a_run_document(stored: tuple[Setting
     try:
         handle.show_warp(ids["warp"])
         v = handle._viewer  # type: ignore[union-attr]
-        assert v.g_time.max == len(s) - 1 and not v.g_time.disabled  # the time slider spans the path
+        slider = v.controls.plan_time  # the time slider spans the path
+        assert slider.max == len(s) - 1 and not slider.disabled
         for name in ("/grasps/candidates", "/grasps/candidate_lines", "/grasps/chosen", "/grasps/chosen_lines"):
             assert name in handle.nodes, f"missing scene node {name}: {sorted(handle.nodes)}"
         assert len(handle.nodes["/grasps/candidates"].batched_positions) == 5
@@ -305,6 +306,6 @@ def test_viewer_builds_the_robot_scene_from_a_run_document(stored: tuple[Setting
         f1 = np.array(handle.nodes[finger].position) - p1
         assert np.linalg.norm(p1 - p0) > 0.05  # the hand moves along the plan
         assert abs(np.linalg.norm(f0) - np.linalg.norm(f1)) > 0.005  # the fingers close (0.08 m -> 0.03 m)
-        assert "t = 2.32 s" in v.g_robot_info.content
+        assert "t = 2.32 s" in v.controls.robot_info.content
     finally:
         handle.stop()

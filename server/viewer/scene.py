@@ -13,7 +13,7 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-__all__ = ["COLORS", "NONE", "SceneNodes", "gripper_lines", "subsample", "wxyz_pos"]
+__all__ = ["COLORS", "NONE", "InitialCamera", "SceneNodes", "gripper_lines", "subsample", "wxyz_pos"]
 
 NONE = "(none)"
 COLORS: dict[str, tuple[int, int, int]] = {
@@ -89,3 +89,22 @@ class SceneNodes:
         """Remove every node whose name starts with ``prefix``."""
         for name in [n for n in self.nodes if n.startswith(prefix)]:
             self.nodes.pop(name).remove()
+
+
+class InitialCamera:
+    """Where browsers start looking: aimed once, at the first cloud shown, unless ``force``d again."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        self.aimed = False
+
+    def aim(self, points: np.ndarray, *, force: bool = False) -> None:
+        """Look at the (N, 3) cloud from just behind the recording camera (OpenCV: +z forward, -y up)."""
+        if len(points) == 0 or (self.aimed and not force):
+            return
+        self.aimed = True
+        target = np.median(points, axis=0)
+        eye = np.array([0.0, -0.15, -0.25])
+        # Browsers that connect from now on start there (a connected client's camera is its own).
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = eye, target, (0.0, -1.0, 0.0)

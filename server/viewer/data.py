@@ -14,7 +14,7 @@ from sqlalchemy import select
 
 from ditto_core.camera import Intrinsics, lift_depth
 from server.services.media import decode_depth, decode_mask, decode_rgb
-from server.viewer_scene import COLORS
+from server.viewer.scene import COLORS
 from storage.blobs import BlobStore
 from storage.db import Database
 from storage.models import Demo, Frame, LiveScene, Mask, Run, Trajectory, WarpResult

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from server.viewer_scene import COLORS, SceneNodes, gripper_lines, wxyz_pos
+from server.viewer.scene import COLORS, SceneNodes, gripper_lines, wxyz_pos
 
 __all__ = [
     "PandaModel",
@@ -217,7 +217,7 @@ class RobotLayer:
     """The robot part of a warp's scene (live camera frame): the run's grasp candidates and chosen grasp,
     and the Panda placed along the run's joint trajectory.
 
-    It draws into the viewer's :class:`~server.viewer_scene.SceneNodes` under ``/grasps`` and ``/robot``
+    It draws into the viewer's :class:`~server.viewer.scene.SceneNodes` under ``/grasps`` and ``/robot``
     and returns the texts the viewer's GUI shows; the viewer owns the sliders.
     """
 
