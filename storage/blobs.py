@@ -13,7 +13,7 @@ import os
 import re
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -60,35 +60,13 @@ class BlobStore:
         os.replace(tmp, dest)
         return sha, True
 
-    def _tmp(self) -> tuple[int, Path]:
+    def _write_tmp(self, chunks: Iterable[bytes]) -> Path:
+        """Write ``chunks`` to a new temporary file (fsynced when the store is); removed if writing fails."""
         fd, name = tempfile.mkstemp(prefix="blob-", dir=self.tmp_dir)
-        return fd, Path(name)
-
-    def put_bytes(self, data: bytes) -> tuple[str, bool]:
-        """Store ``data``; returns ``(sha, created)`` (``created`` is False when it already existed)."""
-        sha = hashlib.sha256(data).hexdigest()
-        if self.path(sha).is_file():
-            return sha, False
-        fd, tmp = self._tmp()
+        tmp = Path(name)
         try:
             with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                if self.fsync:
-                    os.fsync(f.fileno())
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-        return self._commit(tmp, sha)
-
-    def put_stream(self, src: BinaryIO) -> tuple[str, bool]:
-        """Store everything read from ``src`` (streamed in 1 MiB chunks, hashed on the way)."""
-        h = hashlib.sha256()
-        fd, tmp = self._tmp()
-        try:
-            with os.fdopen(fd, "wb") as f:
-                while chunk := src.read(_CHUNK):
-                    h.update(chunk)
+                for chunk in chunks:
                     f.write(chunk)
                 f.flush()
                 if self.fsync:
@@ -96,6 +74,25 @@ class BlobStore:
         except BaseException:
             tmp.unlink(missing_ok=True)
             raise
+        return tmp
+
+    def put_bytes(self, data: bytes) -> tuple[str, bool]:
+        """Store ``data``; returns ``(sha, created)`` (``created`` is False when it already existed)."""
+        sha = hashlib.sha256(data).hexdigest()
+        if self.path(sha).is_file():
+            return sha, False
+        return self._commit(self._write_tmp((data,)), sha)
+
+    def put_stream(self, src: BinaryIO) -> tuple[str, bool]:
+        """Store everything read from ``src`` (streamed in 1 MiB chunks, hashed on the way)."""
+        h = hashlib.sha256()
+
+        def chunks() -> Iterator[bytes]:
+            while chunk := src.read(_CHUNK):
+                h.update(chunk)
+                yield chunk
+
+        tmp = self._write_tmp(chunks())
         return self._commit(tmp, h.hexdigest())
 
     def put_file(self, path: str | Path) -> tuple[str, bool]:
