@@ -1,9 +1,11 @@
-"""Helpers of the server tests: tiny episodes in every layout the core reads, built in ``tmp_path``."""
+"""Helpers of the server tests: tiny episodes in every layout the core reads, built in ``tmp_path``; jobs
+submitted and waited for through the API."""
 
 from __future__ import annotations
 
 import io
 import json
+import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,8 +14,12 @@ import cv2
 import numpy as np
 from fastapi.testclient import TestClient
 
+from server.services.jobs import create_job
+from storage.models import JobKind
+
 W, H, N = 32, 24, 4
 K = {"fx": 30.0, "fy": 30.0, "cx": 15.5, "cy": 11.5}
+TERMINAL = {"succeeded", "failed", "cancelled"}
 
 
 def frames(n: int = N, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -131,3 +137,22 @@ def mask_png(mask: np.ndarray) -> bytes:
     ok, buf = cv2.imencode(".png", mask.astype(np.uint8) * 255)
     assert ok
     return buf.tobytes()
+
+
+def submit(client: TestClient, kind: JobKind = JobKind.SLEEP, **params: object) -> int:
+    """Queue a job of ``kind`` with ``params`` on the app's backend (as a route would); its id."""
+    state = client.app.state.ditto  # type: ignore[attr-defined]
+    with state.db.write() as s:
+        return create_job(s, backend=state.backend, kind=kind, params=dict(params)).id
+
+
+def wait(client: TestClient, job_id: int, until: set[str] = TERMINAL, timeout: float = 60.0, poll: float = 0.1) -> dict:
+    """Poll ``GET /jobs/{job_id}`` until its status is one of ``until``; the job's JSON (AssertionError after
+    ``timeout`` s)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        job = client.get(f"/api/v1/jobs/{job_id}").json()
+        if job["status"] in until:
+            return job
+        time.sleep(poll)
+    raise AssertionError(f"job {job_id} did not reach {until}: {job}")

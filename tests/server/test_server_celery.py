@@ -7,17 +7,15 @@ import os
 import signal
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from server_testlib import TERMINAL, submit, wait
 
 from server.main import create_app
-from server.services.jobs import create_job
 from server.settings import Settings
-from storage.models import JobKind
 
 REDIS_URL = os.environ.get("DITTO_TEST_REDIS_URL")
 pytestmark = [
@@ -26,22 +24,6 @@ pytestmark = [
     pytest.mark.skipif(not REDIS_URL, reason="DITTO_TEST_REDIS_URL is not set (scripts/test.sh starts a redis-server)"),
 ]
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _submit(client: TestClient, **params: object) -> int:
-    state = client.app.state.ditto  # type: ignore[attr-defined]
-    with state.db.write() as s:
-        return create_job(s, backend=state.backend, kind=JobKind.SLEEP, params=dict(params)).id
-
-
-def _wait(client: TestClient, job_id: int, until: set[str], timeout: float = 90.0) -> dict:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        job = client.get(f"/api/v1/jobs/{job_id}").json()
-        if job["status"] in until:
-            return job
-        time.sleep(0.1)
-    raise AssertionError(f"job {job_id} did not reach {until}: {job}")
 
 
 @pytest.fixture
@@ -97,22 +79,22 @@ def test_two_celery_workers_share_the_jobs(celery_env) -> None:
     app, workers = celery_env
     with TestClient(app) as client:
         assert client.get("/healthz").json()["job_backend"] == "celery"
-        ids = [_submit(client, seconds=1.0) for _ in range(4)]
-        done = [_wait(client, i, {"succeeded", "failed", "cancelled"}) for i in ids]
+        ids = [submit(client, seconds=1.0) for _ in range(4)]
+        done = [wait(client, i, TERMINAL, timeout=90.0) for i in ids]
         assert [j["status"] for j in done] == ["succeeded"] * 4, done
         pids = {int(j["worker"].rsplit(":", 1)[1]) for j in done}
         assert pids == {w.pid for w in workers}, "both worker processes must have taken jobs"
         assert all(j["worker"].startswith("celery@") for j in done)
 
-        bad = _submit(client, seconds=0.1, fail="celery failure propagates")
-        job = _wait(client, bad, {"failed", "succeeded"})
+        bad = submit(client, seconds=0.1, fail="celery failure propagates")
+        job = wait(client, bad, {"failed", "succeeded"}, timeout=90.0)
         assert (job["status"], job["error"]) == ("failed", "celery failure propagates")
 
-        long = _submit(client, seconds=60)
-        _wait(client, long, {"running"})
+        long = submit(client, seconds=60)
+        wait(client, long, {"running"}, timeout=90.0)
         assert client.post(f"/api/v1/jobs/{long}/cancel").status_code == 200
-        assert _wait(client, long, {"cancelled", "failed", "succeeded"}, timeout=20)["status"] == "cancelled"
+        assert wait(client, long, TERMINAL, timeout=20)["status"] == "cancelled"
 
         r = client.post(f"/api/v1/jobs/{bad}/retry")
         assert r.status_code == 202
-        assert _wait(client, bad, {"failed", "succeeded"})["attempts"] == 2
+        assert wait(client, bad, {"failed", "succeeded"}, timeout=90.0)["attempts"] == 2

@@ -11,31 +11,13 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from server_testlib import submit, wait
 
 from ditto_core.errors import DittoError
 from server.main import create_app
-from server.services.jobs import create_job
 from server.services.tasks import require
 from server.settings import Settings
-from storage.models import Job, JobKind, JobStatus
-
-TERMINAL = {"succeeded", "failed", "cancelled"}
-
-
-def submit(client: TestClient, kind: JobKind = JobKind.SLEEP, **params: object) -> int:
-    state = client.app.state.ditto  # type: ignore[attr-defined]
-    with state.db.write() as s:
-        return create_job(s, backend=state.backend, kind=kind, params=dict(params)).id
-
-
-def wait(client: TestClient, job_id: int, until: set[str] = TERMINAL, timeout: float = 60.0) -> dict:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        job = client.get(f"/api/v1/jobs/{job_id}").json()
-        if job["status"] in until:
-            return job
-        time.sleep(0.1)
-    raise AssertionError(f"job {job_id} did not reach {until}: {job}")
+from storage.models import Job, JobStatus
 
 
 def test_success_failure_and_retry(client: TestClient) -> None:

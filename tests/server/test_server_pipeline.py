@@ -4,13 +4,13 @@ the sample demonstration made on first start."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from server_testlib import upload
+from server_testlib import TERMINAL, upload
+from server_testlib import wait as wait_job
 
 from ditto_core.documents import TrajDocument, WarpedDocument
 from server.main import create_app
@@ -18,17 +18,11 @@ from server.settings import Settings
 from storage.models import WarpResult
 
 pytestmark = pytest.mark.slow
-TERMINAL = {"succeeded", "failed", "cancelled"}
 
 
-def wait(client: TestClient, job: dict, timeout: float = 180.0) -> dict:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        job = client.get(f"/api/v1/jobs/{job['id']}").json()
-        if job["status"] in TERMINAL:
-            return job
-        time.sleep(0.2)
-    raise AssertionError(f"job did not finish: {job}")
+def wait(client: TestClient, job: dict) -> dict:
+    """The job (a route's JobPublic JSON) once finished; the pipeline's jobs get 180 s."""
+    return wait_job(client, job["id"], TERMINAL, timeout=180.0, poll=0.2)
 
 
 @pytest.fixture(scope="module")
