@@ -1,7 +1,10 @@
-"""The small synthetic demonstration several core tests share (320x240, 8 frames, a gentle motion)."""
+"""The small synthetic demonstration several core tests share (320x240, 8 frames, a gentle motion), and the
+tabletop registration's view of a recording's first frame."""
 
 from __future__ import annotations
 
+from ditto_core.recording import Recording
+from ditto_core.registration import TableView, prepare_view
 from ditto_core.synthetic import SyntheticConfig, SyntheticSequence, make_sequence
 
 
@@ -21,3 +24,8 @@ def small_sequence(seed: int) -> SyntheticSequence:
             seed=seed,
         )
     )
+
+
+def first_view(rec: Recording, *, segments: bool) -> TableView:
+    """:func:`ditto_core.registration.prepare_view` of frame 0 of ``rec`` (with the table's segments or not)."""
+    return prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=segments)

@@ -13,16 +13,11 @@ from ditto_core.errors import InvalidRecording, TrackingFailed, WarpFailed
 from ditto_core.mixing import blend_poses, gaussian_weights, normalized_weights
 from ditto_core.recording import MaskKind, Recording, TimeSteps
 from ditto_core.rigid import rotation_angle, transform_points
-from ditto_core.synthetic import LiveScene, SyntheticConfig, SyntheticSequence, make_live_scene, make_sequence
+from ditto_core.synthetic import LiveScene, SyntheticSequence, make_live_scene
 from ditto_core.trajectory import ExtractConfig, extract_trajectory, hand_position, sample_frames
 from ditto_core.warp import WarpConfig, warp_trajectory
 
 from .synth import small_sequence
-
-
-@pytest.fixture(scope="module")
-def seq() -> SyntheticSequence:
-    return make_sequence(SyntheticConfig(seed=0))
 
 
 @pytest.fixture(scope="module")

@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from ditto_core.recording import MaskKind
-from ditto_core.registration import RegistrationConfig, _yaw_shift, prepare_view
+from ditto_core.registration import RegistrationConfig, _yaw_shift
 from ditto_core.registration_scoring import _masked_ncc, _model, _photo_refine
 from ditto_core.rigid import transform_points
-from ditto_core.synthetic import SyntheticConfig, SyntheticSequence, make_live_scene, make_sequence
+from ditto_core.synthetic import LiveScene, SyntheticSequence
 
-
-@pytest.fixture(scope="module")
-def seq() -> SyntheticSequence:
-    return make_sequence(SyntheticConfig(seed=0))
+from .synth import first_view
 
 
 def test_masked_ncc_matches_the_definition() -> None:
@@ -42,7 +38,7 @@ def test_masked_ncc_matches_the_definition() -> None:
 
 def test_table_view_lookup_rows(seq: SyntheticSequence) -> None:
     rec = seq.recording
-    v = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
+    v = first_view(rec, segments=False)
     h, w = v.depth.shape
     rng = np.random.default_rng(1)
     us, vs = rng.integers(0, w, 50), rng.integers(0, h, 50)
@@ -56,7 +52,7 @@ def test_small_model_is_in_random_order(seq: SyntheticSequence) -> None:
     """With fewer points than max_source_points the model keeps them all, shuffled, so that the ICP's prefix
     subset (icp_source_points) covers the whole object, not its top rows."""
     rec = seq.recording
-    v = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
+    v = first_view(rec, segments=False)
     mask = rec.require_mask(MaskKind.OBJECT, 0)
     cfg = RegistrationConfig(max_source_points=10**6)
     model = _model(v, mask, cfg, np.random.default_rng(0))
@@ -73,12 +69,12 @@ def test_small_model_is_in_random_order(seq: SyntheticSequence) -> None:
     np.testing.assert_allclose(np.sort(full.cam[:, 0]), np.sort(model.cam[:, 0]))
 
 
-def test_photo_refine_returns_to_the_true_pose(seq: SyntheticSequence) -> None:
+def test_photo_refine_returns_to_the_true_pose(seq: SyntheticSequence, live_turned: LiveScene) -> None:
     """Three local-search steps from a pose 4-5 mm and 0.03 rad off land on the true demo->live pose."""
     rec = seq.recording
-    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7)
-    dv = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
-    lv = prepare_view(live.recording.rgb(0), live.recording.depth(0), live.recording.intrinsics, segments=False)
+    live = live_turned
+    dv = first_view(rec, segments=False)
+    lv = first_view(live.recording, segments=False)
     mask = rec.require_mask(MaskKind.OBJECT, 0)
     cfg = RegistrationConfig()
     model = _model(dv, mask, cfg, np.random.default_rng(0))
@@ -96,15 +92,15 @@ def test_photo_refine_returns_to_the_true_pose(seq: SyntheticSequence) -> None:
     assert abs(y - yaw_t) < 0.01 and np.linalg.norm(at - at_t) < 0.0015, (y - yaw_t, at - at_t)
 
 
-def test_batched_scores_equal_the_single_scores(seq: SyntheticSequence) -> None:
+def test_batched_scores_equal_the_single_scores(seq: SyntheticSequence, live_turned: LiveScene) -> None:
     """_score_batch (all ICP results of a candidate at once) gives _score's numbers for every hypothesis."""
     from ditto_core.registration import _camera_transform
     from ditto_core.registration_scoring import _score, _score_batch
 
     rec = seq.recording
-    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7)
-    dv = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
-    lv = prepare_view(live.recording.rgb(0), live.recording.depth(0), live.recording.intrinsics, segments=False)
+    live = live_turned
+    dv = first_view(rec, segments=False)
+    lv = first_view(live.recording, segments=False)
     cfg = RegistrationConfig()
     model = _model(dv, rec.require_mask(MaskKind.OBJECT, 0), cfg, np.random.default_rng(0))
     assert model is not None

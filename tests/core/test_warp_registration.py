@@ -9,17 +9,14 @@ from ditto_core.correspondence.base import Correspondences
 from ditto_core.documents import TrajDocument, WarpedDocument
 from ditto_core.errors import InvalidConfig, WarpFailed
 from ditto_core.recording import MaskKind, Recording, TimeSteps
-from ditto_core.registration import prepare_view, register_on_table, score_transform
+from ditto_core.registration import register_on_table, score_transform
 from ditto_core.rigid import rotation_angle, transform_points
 from ditto_core.segment.tabletop import fit_table_plane
-from ditto_core.synthetic import SyntheticConfig, SyntheticSequence, make_live_scene, make_sequence
+from ditto_core.synthetic import LiveScene, SyntheticSequence, make_live_scene
 from ditto_core.trajectory import ExtractConfig, extract_trajectory
 from ditto_core.warp import WarpConfig, warp_trajectory
 
-
-@pytest.fixture(scope="module")
-def seq() -> SyntheticSequence:
-    return make_sequence(SyntheticConfig(seed=0))
+from .synth import first_view
 
 
 @pytest.fixture(scope="module")
@@ -74,11 +71,11 @@ def test_registration_needs_no_matches(seq: SyntheticSequence, traj: TrajDocumen
     assert any("tabletop registration" in m for m in w.warnings)
 
 
-def test_scores_separate_truth_from_wrong_poses(seq: SyntheticSequence) -> None:
+def test_scores_separate_truth_from_wrong_poses(seq: SyntheticSequence, live_turned: LiveScene) -> None:
     demo = seq.recording
-    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7)
-    dv = prepare_view(demo.rgb(0), demo.depth(0), demo.intrinsics, segments=False)
-    lv = prepare_view(live.recording.rgb(0), live.recording.depth(0), live.recording.intrinsics, segments=True)
+    live = live_turned
+    dv = first_view(demo, segments=False)
+    lv = first_view(live.recording, segments=True)
     mask = demo.require_mask(MaskKind.OBJECT, 0)
     good = score_transform(dv, mask, lv, live.T_live_demo_object)
     assert good is not None and good.accepted
@@ -172,13 +169,13 @@ def test_batched_icp_recovers_yaw_and_shift() -> None:
         assert abs(y - yaw_true) < 2e-3 and np.linalg.norm(s - shift_true) < 1e-3, (y, s)
 
 
-def test_plane_frame_parametrisation_round_trip(seq: SyntheticSequence) -> None:
+def test_plane_frame_parametrisation_round_trip(seq: SyntheticSequence, live_turned: LiveScene) -> None:
     from ditto_core.registration import _camera_transform, _yaw_shift
 
     demo = seq.recording
-    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7).recording
-    dv = prepare_view(demo.rgb(0), demo.depth(0), demo.intrinsics, segments=False)
-    lv = prepare_view(live.rgb(0), live.depth(0), live.intrinsics, segments=True)
+    live = live_turned.recording
+    dv = first_view(demo, segments=False)
+    lv = first_view(live, segments=True)
     E = lv.E
     np.testing.assert_allclose(E.T @ E, np.eye(3), atol=1e-12)
     assert np.linalg.det(E) > 0 and abs(lv.plane.height(lv.origin[None])[0]) < 1e-9
