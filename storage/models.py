@@ -115,7 +115,19 @@ class JobKind(str, enum.Enum):
     SLEEP = "sleep"  # internal: a cancellable no-op used by tests and health checks
 
 
-class Demo(Base):
+class CameraColumns:
+    """The pinhole intrinsics of a recording's camera, in pixels (``ditto_core.camera.Intrinsics``'s fields):
+    image ``width`` x ``height``, focal lengths ``fx``, ``fy``, principal point ``cx``, ``cy``."""
+
+    width: Mapped[int] = mapped_column(Integer)
+    height: Mapped[int] = mapped_column(Integer)
+    fx: Mapped[float] = mapped_column(Float)
+    fy: Mapped[float] = mapped_column(Float)
+    cx: Mapped[float] = mapped_column(Float)
+    cy: Mapped[float] = mapped_column(Float)
+
+
+class Demo(CameraColumns, Base):
     __tablename__ = "demos"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -123,12 +135,6 @@ class Demo(Base):
     task: Mapped[str | None] = mapped_column(String(100), default=None)
     layout: Mapped[str] = mapped_column(String(32))
     is_sample: Mapped[bool] = mapped_column(Boolean, default=False)
-    width: Mapped[int] = mapped_column(Integer)
-    height: Mapped[int] = mapped_column(Integer)
-    fx: Mapped[float] = mapped_column(Float)
-    fy: Mapped[float] = mapped_column(Float)
-    cx: Mapped[float] = mapped_column(Float)
-    cy: Mapped[float] = mapped_column(Float)
     num_frames: Mapped[int] = mapped_column(Integer)
     t_start: Mapped[int | None] = mapped_column(Integer, default=None)
     t_stop: Mapped[int | None] = mapped_column(Integer, default=None)
@@ -191,7 +197,7 @@ class Trajectory(Base):
     demo: Mapped[Demo] = relationship(back_populates="trajectories")
 
 
-class LiveScene(Base):
+class LiveScene(CameraColumns, Base):
     __tablename__ = "live_scenes"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
@@ -199,12 +205,6 @@ class LiveScene(Base):
     source: Mapped[str] = mapped_column(String(16))  # LiveSource value
     task: Mapped[str | None] = mapped_column(String(100), default=None)
     seed: Mapped[int | None] = mapped_column(Integer, default=None)
-    width: Mapped[int] = mapped_column(Integer)
-    height: Mapped[int] = mapped_column(Integer)
-    fx: Mapped[float] = mapped_column(Float)
-    fy: Mapped[float] = mapped_column(Float)
-    cx: Mapped[float] = mapped_column(Float)
-    cy: Mapped[float] = mapped_column(Float)
     num_frames: Mapped[int] = mapped_column(Integer)
     rgb_sha: Mapped[str] = mapped_column(SHA)  # frame 0 (the observation used for warping)
     depth_sha: Mapped[str] = mapped_column(SHA)

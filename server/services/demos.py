@@ -60,9 +60,7 @@ def demo_public(session: Session, demo: Demo) -> schemas.DemoPublic:
         num_frames=demo.num_frames,
         t_start=demo.t_start,
         t_stop=demo.t_stop,
-        intrinsics=schemas.IntrinsicsPublic(
-            fx=demo.fx, fy=demo.fy, cx=demo.cx, cy=demo.cy, width=demo.width, height=demo.height
-        ),
+        intrinsics=schemas.IntrinsicsPublic.model_validate(demo),
         bad_frames=bad,
         mask_counts={k.value: int(counts.get(k.value, 0)) for k in MaskKind},
         created_at=demo.created_at,

@@ -14,6 +14,7 @@ import numpy as np
 from ditto_core.errors import DittoError, InvalidRecording
 from ditto_core.recording import MaskKind, Recording
 from server.services import media
+from server.services.recordings import set_row_intrinsics
 from server.services.uploads import (
     SavedUpload,
     check_zip,
@@ -177,11 +178,6 @@ def _relabel(msg: str, root: Path, label: str) -> str:
     return msg.replace(str(root), label)
 
 
-def _intr(obj: Demo | LiveScene, rec: Recording) -> None:
-    K = rec.intrinsics
-    obj.width, obj.height, obj.fx, obj.fy, obj.cx, obj.cy = K.width, K.height, K.fx, K.fy, K.cx, K.cy
-
-
 def import_recording(
     rec: Recording,
     *,
@@ -208,7 +204,7 @@ def import_recording(
                 t_stop=ts.t_stop,
                 redirect={str(k): int(v) for k, v in dict(ts.redirect).items()},
             )
-            _intr(demo, rec)
+            set_row_intrinsics(demo, rec.intrinsics)
             s.add(demo)
             s.flush()
             frames = [
@@ -280,7 +276,7 @@ def store_live(
                 thumb_sha=f.thumb_sha,
                 state=dict(state or {}),
             )
-            _intr(live, rec)
+            set_row_intrinsics(live, rec.intrinsics)
             s.add(live)
             s.flush()
             return live.id

@@ -13,13 +13,19 @@ from ditto_core.recording import MaskKind, Recording, TimeSteps
 from server.services import media
 from server.services.lookup import get_or_404
 from storage.blobs import BlobStore
-from storage.models import Demo, Frame, LiveScene, Mask
+from storage.models import CameraColumns, Demo, Frame, LiveScene, Mask
 
-__all__ = ["demo_recording", "live_recording", "bad_frames"]
+__all__ = ["demo_recording", "live_recording", "bad_frames", "row_intrinsics", "set_row_intrinsics"]
 
 
-def _intrinsics(obj: Demo | LiveScene) -> Intrinsics:
-    return Intrinsics(obj.fx, obj.fy, obj.cx, obj.cy, obj.width, obj.height)
+def row_intrinsics(row: CameraColumns) -> Intrinsics:
+    """The camera intrinsics a demo or live-scene row stores."""
+    return Intrinsics(row.fx, row.fy, row.cx, row.cy, row.width, row.height)
+
+
+def set_row_intrinsics(row: CameraColumns, K: Intrinsics) -> None:
+    """Store ``K`` in the camera columns of a demo or live-scene row."""
+    row.width, row.height, row.fx, row.fy, row.cx, row.cy = K.width, K.height, K.fx, K.fy, K.cx, K.cy
 
 
 def demo_recording(session: Session, demo_id: int, *, blobs: BlobStore) -> Recording:
@@ -63,7 +69,7 @@ def demo_recording(session: Session, demo_id: int, *, blobs: BlobStore) -> Recor
 
     redirect = {int(k): int(v) for k, v in (demo.redirect or {}).items()}
     return Recording(
-        intrinsics=_intrinsics(demo),
+        intrinsics=row_intrinsics(demo),
         num_frames=len(frames),
         time_steps=TimeSteps(t_start=demo.t_start, t_stop=demo.t_stop, redirect=redirect),
         load_rgb=lambda i: load_rgb(i).copy(),
@@ -79,7 +85,7 @@ def live_recording(session: Session, live_id: int, *, blobs: BlobStore) -> Recor
     rgb = media.decode_rgb(blobs.read(live.rgb_sha))
     depth = media.decode_depth(blobs.read(live.depth_sha))
     return Recording.from_arrays(
-        rgb[None], depth[None], _intrinsics(live), source=f"live scene {live_id}", layout="studio"
+        rgb[None], depth[None], row_intrinsics(live), source=f"live scene {live_id}", layout="studio"
     )
 
 

@@ -56,9 +56,7 @@ def live_public(live: LiveScene) -> schemas.LivePublic:
         source=live.source,  # type: ignore[arg-type]
         task=live.task,
         seed=live.seed,
-        intrinsics=schemas.IntrinsicsPublic(
-            fx=live.fx, fy=live.fy, cx=live.cx, cy=live.cy, width=live.width, height=live.height
-        ),
+        intrinsics=schemas.IntrinsicsPublic.model_validate(live),
         rgb_url=f"{base}/rgb",
         depth_url=f"{base}/depth",
         thumbnail_url=f"{base}/thumbnail",

@@ -14,6 +14,7 @@ from sqlalchemy import select
 
 from ditto_core.camera import Intrinsics, lift_depth
 from server.services.media import decode_depth, decode_mask, decode_rgb
+from server.services.recordings import row_intrinsics
 from server.viewer.scene import COLORS
 from storage.blobs import BlobStore
 from storage.db import Database
@@ -54,10 +55,6 @@ class WarpScene:
     live_points: np.ndarray | None
     live_colors: np.ndarray | None
     sim_key: SimKey | None
-
-
-def _intrinsics(row: Demo | LiveScene) -> Intrinsics:
-    return Intrinsics(fx=row.fx, fy=row.fy, cx=row.cx, cy=row.cy, width=row.width, height=row.height)
 
 
 class ViewerData:
@@ -120,7 +117,7 @@ class ViewerData:
                 (str(k), str(sha)) for k, sha in s.execute(select(Mask.kind, Mask.sha).where(Mask.frame_id == frame.id))
             ]
             s.expunge(frame)
-            return _intrinsics(demo), frame, masks
+            return row_intrinsics(demo), frame, masks
 
     def frame_cloud(self, demo_id: int, index: int) -> FrameCloud:
         """The demo frame lifted to colour points, mask pixels tinted. Raises LookupError for a missing frame."""
@@ -169,7 +166,7 @@ class ViewerData:
             live = s.get(LiveScene, warp.live_id)
             run = s.execute(select(Run).where(Run.warp_id == warp_id).order_by(Run.id.desc())).scalars().first()
             run_doc = dict(run.document) if run is not None else {}
-            live_data = (_intrinsics(live), live.rgb_sha, live.depth_sha, live.name) if live is not None else None
+            live_data = (row_intrinsics(live), live.rgb_sha, live.depth_sha, live.name) if live is not None else None
             sim_key: SimKey | None = (
                 (str(live.task), int(live.seed or 0), (int(live.width), int(live.height)))
                 if live is not None and live.source == "simulated" and live.task
