@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from fastapi import APIRouter, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 
 from server import schemas
 from server.api.deps import BackendDep, BlobsDep, Id, Index, Limit, Offset, ReadSessionDep, SessionDep, StateDep
 from server.api.routes._blobs import IMAGE_RESPONSES, IMMUTABLE, REVALIDATE, blob_response, cached_response
+from server.api.routes._uploads import UPLOAD_ERRORS, upload_body
 from server.errors import PayloadTooLarge, RequestInvalid, UnsupportedMediaType
 from server.services import demos as svc
 from server.services import ingest
@@ -20,32 +19,7 @@ from storage.models import JobKind, MaskSource
 
 router = APIRouter(prefix="/demos", tags=["demos"])
 
-UPLOAD_BODY = {
-    "requestBody": {
-        "required": True,
-        "content": {
-            "multipart/form-data": {
-                "schema": {
-                    "type": "object",
-                    "required": ["file"],
-                    "properties": {
-                        "file": {
-                            "type": "string",
-                            "format": "binary",
-                            "description": "a .zip of an episode (DITTO, masks/ or generic layout) or an .npz",
-                        }
-                    },
-                }
-            }
-        },
-    }
-}
-ERRORS: dict[int | str, dict[str, Any]] = {
-    400: {"description": "bad archive"},
-    413: {"description": "too large"},
-    415: {"description": "not .zip/.npz"},
-    422: {"description": "invalid recording"},
-}
+UPLOAD_BODY = upload_body("a .zip of an episode (DITTO, masks/ or generic layout) or an .npz")
 
 
 @router.post(
@@ -53,7 +27,7 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     status_code=status.HTTP_201_CREATED,
     response_model=schemas.DemoPublic,
     openapi_extra=UPLOAD_BODY,
-    responses=ERRORS,
+    responses=UPLOAD_ERRORS,
 )  # type: ignore[arg-type]
 async def upload_demo(request: Request, state: StateDep) -> schemas.DemoPublic:
     """Upload a demonstration; it is validated completely before anything is stored."""

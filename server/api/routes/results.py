@@ -13,7 +13,7 @@ from pydantic import ValidationError
 from server import schemas
 from server.api.deps import BackendDep, BlobsDep, Id, SessionDep, StateDep
 from server.api.routes._blobs import IMAGE_RESPONSES, blob_response
-from server.api.routes.demos import ERRORS
+from server.api.routes._uploads import UPLOAD_ERRORS, upload_body
 from server.errors import NotFound, PayloadTooLarge, UnsupportedMediaType
 from server.services import ingest
 from server.services import jobs as jobs_svc
@@ -34,21 +34,7 @@ def warp(traj_id: Id, body: schemas.WarpRequest, session: SessionDep, backend: B
     return jobs_svc.job_public(svc.start_warp(session, traj_id, body, backend=backend))
 
 
-LIVE_BODY = {
-    "requestBody": {
-        "required": True,
-        "content": {
-            "multipart/form-data": {
-                "schema": {
-                    "type": "object",
-                    "required": ["file"],
-                    "properties": {"file": {"type": "string", "format": "binary"}},
-                }
-            },
-            "application/json": {"schema": {"$ref": "#/components/schemas/LiveCreate"}},
-        },
-    }
-}
+LIVE_BODY = upload_body(json_schema="LiveCreate")
 
 
 @router.post(
@@ -56,7 +42,10 @@ LIVE_BODY = {
     status_code=status.HTTP_201_CREATED,
     response_model=schemas.LivePublic,
     openapi_extra=LIVE_BODY,
-    responses={202: {"model": schemas.JobPublic, "description": "a simulated scene is being generated"}, **ERRORS},  # type: ignore[dict-item]
+    responses={  # type: ignore[dict-item]
+        202: {"model": schemas.JobPublic, "description": "a simulated scene is being generated"},
+        **UPLOAD_ERRORS,
+    },
 )
 async def create_live(request: Request, state: StateDep) -> schemas.LivePublic | JSONResponse:
     """Upload a live observation (multipart ``file``: 201 with the scene) or generate a simulated one
