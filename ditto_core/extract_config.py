@@ -85,8 +85,11 @@ class ExtractConfig:
     refine_validate_slack: float = 1.2
     # A step whose refinement is rejected (divergence guard or held-out check: flow and image disagree) is
     # re-estimated through the intermediate frames like a sparse one, split at most this many levels deep for
-    # that reason (0 = never; each level costs two more flows); it replaces the step only when not weak.
-    retrack_disputed: int = 1
+    # that reason (0 = never; each level costs two more flows); it replaces the step only when not weak. Two
+    # levels: on the thin roll (paperroll demo 2, frames 26 -> 29) and the mug (pour_cup demo 4, 37 -> 41) the
+    # first split's half 27 -> 29 / 39 -> 41 still had a flow 0.13-0.19 rad off, whose correct refinement moves
+    # it beyond the guard; down to consecutive frames both steps are within 0.005 rad.
+    retrack_disputed: int = 2
     # Extra keyword options of refine_motion_direct (sigmas, iterations, erode, geometric_weight, max_pixels).
     refine_options: Mapping[str, Any] = field(default_factory=dict)
     # Optional point-to-point ICP (open3d) on the masked object clouds after RANSAC.

@@ -154,3 +154,29 @@ def test_a_refinement_the_held_out_pixels_disagree_with_is_rejected(monkeypatch:
         assert any(int(a.sum()) > int(calls[0][0].sum()) for a, _ in calls[1:])
     unchecked = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine_validate=False))
     assert max(_errors(seq, unchecked)) > 0.04  # the test can fail: the wrong refinement would be kept
+
+
+def test_a_disputed_step_is_re_tracked_two_levels_deep(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A step whose every refinement is rejected (here: each moves the flow estimate 0.2 rad, beyond the guard) is
+    split at the middle frame, and a half that is disputed again is split once more (the default
+    ``retrack_disputed`` = 2), down to consecutive frames; with one level it stops at the middle frame."""
+    seq = small_sequence(seed=3)
+    rec = seq.recording
+
+    def diverged(gray_a, depth_a, mask_a, gray_b, depth_b, mask_b, K, T_b_a, **kw):  # type: ignore[no-untyped-def]
+        pts, _ = lift_depth(depth_a, K, mask_a)
+        c = pts.mean(axis=0)
+        D = np.eye(4)
+        D[:3, :3] = _spin(0.2)[:3, :3]
+        D[:3, 3] = c - D[:3, :3] @ c
+        return DirectRefinement(D @ T_b_a, int(mask_a.sum()), int(mask_a.sum()), 1, 1.0, 0.0)
+
+    monkeypatch.setattr(trajectory, "refine_motion_direct", diverged)
+    deep = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=2))
+    shallow = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=2, retrack_disputed=1))
+    assert deep.frames == [2, 6] and shallow.frames == [2, 6]
+    assert shallow.steps[0].via == [4]
+    assert deep.steps[0].via == [3, 4, 5]
+    assert not deep.steps[0].weak
+    # the chained flow estimates through the consecutive frames still give the motion (the refinement is dropped)
+    assert max(_errors(seq, deep)) < 0.02
