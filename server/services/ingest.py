@@ -4,12 +4,14 @@ failure removes the blobs the import created, so nothing is half-written."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from sqlalchemy.orm import Session
 
 from ditto_core.errors import DittoError, InvalidRecording
 from ditto_core.recording import MaskKind, Recording
@@ -63,6 +65,16 @@ class EncodedRecording:
     def discard(self, blobs: BlobStore) -> None:
         for sha in self.created:
             blobs.delete(sha)
+
+    @contextmanager
+    def inserting(self, db: Database, blobs: BlobStore) -> Iterator[Session]:
+        """One write transaction for this recording's rows; if it fails, the blobs it created are removed."""
+        try:
+            with db.write() as s:
+                yield s
+        except BaseException:
+            self.discard(blobs)
+            raise
 
 
 def encode_recording(
@@ -191,38 +203,34 @@ def import_recording(
 ) -> int:
     """Validate and store every frame, then insert Demo + Frames + Masks in one short transaction."""
     enc = encode_recording(rec, blobs=blobs, settings=settings, progress=progress)
-    try:
-        with db.write() as s:
-            ts = rec.time_steps
-            demo = Demo(
-                name=name[:200],
-                task=task,
-                layout=rec.layout,
-                is_sample=is_sample,
-                num_frames=len(enc.frames),
-                t_start=ts.t_start,
-                t_stop=ts.t_stop,
-                redirect={str(k): int(v) for k, v in dict(ts.redirect).items()},
-            )
-            set_row_intrinsics(demo, rec.intrinsics)
-            s.add(demo)
-            s.flush()
-            frames = [
-                Frame(demo_id=demo.id, index=f.index, rgb_sha=f.rgb_sha, depth_sha=f.depth_sha, thumb_sha=f.thumb_sha)
-                for f in enc.frames
-            ]
-            s.add_all(frames)
-            s.flush()
-            now = utcnow()
-            s.add_all(
-                Mask(frame_id=fr.id, kind=k, source=MaskSource.IMPORTED.value, sha=sha, updated_at=now)
-                for fr, f in zip(frames, enc.frames, strict=True)
-                for k, sha in f.masks.items()
-            )
-            demo_id = demo.id
-    except BaseException:
-        enc.discard(blobs)
-        raise
+    with enc.inserting(db, blobs) as s:
+        ts = rec.time_steps
+        demo = Demo(
+            name=name[:200],
+            task=task,
+            layout=rec.layout,
+            is_sample=is_sample,
+            num_frames=len(enc.frames),
+            t_start=ts.t_start,
+            t_stop=ts.t_stop,
+            redirect={str(k): int(v) for k, v in dict(ts.redirect).items()},
+        )
+        set_row_intrinsics(demo, rec.intrinsics)
+        s.add(demo)
+        s.flush()
+        frames = [
+            Frame(demo_id=demo.id, index=f.index, rgb_sha=f.rgb_sha, depth_sha=f.depth_sha, thumb_sha=f.thumb_sha)
+            for f in enc.frames
+        ]
+        s.add_all(frames)
+        s.flush()
+        now = utcnow()
+        s.add_all(
+            Mask(frame_id=fr.id, kind=k, source=MaskSource.IMPORTED.value, sha=sha, updated_at=now)
+            for fr, f in zip(frames, enc.frames, strict=True)
+            for k, sha in f.masks.items()
+        )
+        demo_id = demo.id
     return demo_id
 
 
@@ -262,24 +270,20 @@ def store_live(
     state: dict[str, object] | None = None,
 ) -> int:
     enc = encode_recording(rec, blobs=blobs, settings=settings, max_frames=1, masks=False)
-    try:
-        with db.write() as s:
-            f = enc.frames[0]
-            live = LiveScene(
-                name=(name or "live")[:200],
-                source=source.value,
-                task=task,
-                seed=seed,
-                num_frames=1,
-                rgb_sha=f.rgb_sha,
-                depth_sha=f.depth_sha,
-                thumb_sha=f.thumb_sha,
-                state=dict(state or {}),
-            )
-            set_row_intrinsics(live, rec.intrinsics)
-            s.add(live)
-            s.flush()
-            return live.id
-    except BaseException:
-        enc.discard(blobs)
-        raise
+    with enc.inserting(db, blobs) as s:
+        f = enc.frames[0]
+        live = LiveScene(
+            name=(name or "live")[:200],
+            source=source.value,
+            task=task,
+            seed=seed,
+            num_frames=1,
+            rgb_sha=f.rgb_sha,
+            depth_sha=f.depth_sha,
+            thumb_sha=f.thumb_sha,
+            state=dict(state or {}),
+        )
+        set_row_intrinsics(live, rec.intrinsics)
+        s.add(live)
+        s.flush()
+        return live.id

@@ -1,0 +1,74 @@
+"""server/services/ingest: a recording is stored whole (blobs + rows) or not at all."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from server_testlib import H, W, frames
+from sqlalchemy import func, select
+
+from ditto_core.camera import Intrinsics
+from ditto_core.recording import MaskKind, Recording
+from server.services import ingest
+from server.settings import Settings
+from storage.blobs import BlobStore
+from storage.db import Database
+from storage.models import Demo, Frame, LiveScene, Mask
+
+
+def _stores(tmp_path: Path) -> tuple[Settings, Database, BlobStore]:
+    settings = Settings(data_dir=tmp_path / "data", sample_demo=False, viewer=False, blob_fsync=False)
+    settings.data_dir.mkdir(parents=True)
+    db = Database(settings.resolved_database_url)
+    db.migrate()
+    return settings, db, BlobStore(settings.blob_dir, fsync=False)
+
+
+def _recording() -> Recording:
+    rgb, depth, masks = frames()
+    K = Intrinsics(fx=30.0, fy=31.0, cx=15.5, cy=11.5, width=W, height=H)
+    return Recording.from_arrays(rgb, depth, K, masks={MaskKind.OBJECT: dict(enumerate(masks))})
+
+
+def _counts(db: Database) -> tuple[int, ...]:
+    with db.read() as s:
+        return tuple(int(s.scalar(select(func.count()).select_from(m)) or 0) for m in (Demo, Frame, Mask, LiveScene))
+
+
+def test_imports_store_rows_blobs_and_intrinsics(tmp_path: Path) -> None:
+    settings, db, blobs = _stores(tmp_path)
+    rec = _recording()
+    demo_id = ingest.import_recording(rec, db=db, blobs=blobs, settings=settings, name="d")
+    live_id = ingest.store_live(rec, db=db, blobs=blobs, settings=settings, name="l")
+    n = rec.num_frames
+    assert _counts(db) == (1, n, n, 1)
+    with db.read() as s:
+        demo, live = s.get(Demo, demo_id), s.get(LiveScene, live_id)
+        assert demo is not None and live is not None
+        for row in (demo, live):
+            assert (row.fx, row.fy, row.cx, row.cy, row.width, row.height) == (30.0, 31.0, 15.5, 11.5, W, H)
+        used = {live.rgb_sha, live.depth_sha, live.thumb_sha}
+        for f in s.scalars(select(Frame)):
+            used |= {f.rgb_sha, f.depth_sha, f.thumb_sha}
+        used |= set(s.scalars(select(Mask.sha)))
+    assert set(blobs.iter_shas()) == used  # every blob is referenced, none is missing
+
+
+@pytest.mark.parametrize("store", ["demo", "live"])
+def test_a_failed_insert_leaves_no_rows_and_no_blobs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store: str
+) -> None:
+    settings, db, blobs = _stores(tmp_path)
+
+    def fail(*_: object) -> None:
+        raise RuntimeError("insert failed on purpose")
+
+    monkeypatch.setattr(ingest, "set_row_intrinsics", fail)  # raises inside the write transaction
+    with pytest.raises(RuntimeError, match="on purpose"):
+        if store == "demo":
+            ingest.import_recording(_recording(), db=db, blobs=blobs, settings=settings, name="d")
+        else:
+            ingest.store_live(_recording(), db=db, blobs=blobs, settings=settings, name="l")
+    assert _counts(db) == (0, 0, 0, 0)
+    assert list(blobs.iter_shas()) == []
