@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ditto_core.robot.panda import ARM_JOINTS, FINGER_JOINTS, FINGER_OPEN
-from ditto_core.robot.plan import MotionPlan, TimedPath
+from ditto_core.robot.plan import MotionPlan
+from ditto_core.robot.timing import TimedPath
 
 __all__ = ["ExecConfig", "ExecutionResult", "execute_plan", "closed_as_planned"]
 

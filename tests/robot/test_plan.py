@@ -3,12 +3,8 @@
 import numpy as np
 
 from ditto_core.robot.panda import Q_HOME, PandaKinematics
-from ditto_core.robot.plan import (
-    ee_path_from_object_path,
-    interpolate_poses,
-    offset_along_approach,
-    time_parameterize,
-)
+from ditto_core.robot.plan import ee_path_from_object_path, interpolate_poses, offset_along_approach
+from ditto_core.robot.timing import time_parameterize
 from ditto_core.scenes._se3 import axis_angle_quat, pose
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ditto_core.errors import NoReachableGrasp
-from ditto_core.robot.plan import MotionPlan, time_parameterize
+from ditto_core.robot.plan import MotionPlan
+from ditto_core.robot.timing import time_parameterize
 from ditto_core.sim.execute import ExecConfig, ExecutionResult, _Backward, closed_as_planned
 from ditto_core.sim.object_motion import max_lift
 from ditto_core.sim.regrasp import execute_with_regrasps
