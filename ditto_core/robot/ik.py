@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ditto_core.errors import IKFailed
+from ditto_core.mixing import so3_log
 from ditto_core.robot.panda import Q_HOME, PandaKinematics
 
 __all__ = ["IKConfig", "IKResult", "pose_error", "solve_ik", "solve_path"]
@@ -50,28 +51,11 @@ class IKResult:
     iterations: int
 
 
-def _log3(R: np.ndarray) -> np.ndarray:
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = float(np.arccos(cos))
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-8:
-        return 0.5 * w
-    if np.pi - th < 1e-4:
-        # near pi: axis from the symmetric part
-        A = (R + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(A)))
-        axis = A[:, k] / np.sqrt(max(A[k, k], 1e-12))
-        if np.dot(axis, w) < 0:
-            axis = -axis
-        return th * axis
-    return th / (2.0 * np.sin(th)) * w
-
-
 def pose_error(T: np.ndarray, T_target: np.ndarray) -> np.ndarray:
     """(6,) world-aligned error ``[p_target - p, log(R_target R^T)]`` between two (4, 4) poses."""
     e = np.empty(6)
     e[:3] = T_target[:3, 3] - T[:3, 3]
-    e[3:] = _log3(T_target[:3, :3] @ T[:3, :3].T)
+    e[3:] = so3_log(T_target[:3, :3] @ T[:3, :3].T)
     return e
 
 
