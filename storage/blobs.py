@@ -14,10 +14,11 @@ import re
 import tempfile
 import time
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["BlobStore", "BlobNotFound", "ChecksumMismatch"]
+__all__ = ["BlobStore", "BlobNotFound", "ChecksumMismatch", "NewBlobs"]
 
 _SHA_RE = re.compile(r"^[0-9a-f]{64}$")
 _CHUNK = 1 << 20
@@ -155,3 +156,35 @@ class BlobStore:
             except FileNotFoundError:
                 continue
         return n
+
+
+class NewBlobs:
+    """The blobs one write puts into ``store``: :meth:`put` stores bytes and remembers the blobs it created
+    (not those that already existed, which other rows may reference); :meth:`discard` deletes exactly those,
+    so a write that fails leaves the store as it was. ``put`` may be called from several threads."""
+
+    def __init__(self, store: BlobStore) -> None:
+        self.store = store
+        self.created: list[str] = []
+
+    def put(self, data: bytes) -> str:
+        """Store ``data``; its digest."""
+        sha, created = self.store.put_bytes(data)
+        if created:
+            self.created.append(sha)
+        return sha
+
+    def discard(self) -> None:
+        """Delete the blobs this write created."""
+        for sha in self.created:
+            self.store.delete(sha)
+        self.created.clear()
+
+    @contextmanager
+    def discarded_on_error(self) -> Iterator[None]:
+        """Run the block; when it raises, :meth:`discard` first, then the error goes on."""
+        try:
+            yield
+        except BaseException:
+            self.discard()
+            raise

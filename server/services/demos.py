@@ -13,7 +13,7 @@ from server.errors import Conflict, NotFound
 from server.services import media
 from server.services.cache import BodyCache, Cached, etag_of
 from server.services.lookup import get_or_404
-from storage.blobs import BlobNotFound, BlobStore
+from storage.blobs import BlobNotFound, BlobStore, NewBlobs
 from storage.db import Database
 from storage.gc import schedule_gc
 from storage.models import Demo, Frame, Mask, MaskSource, utcnow
@@ -230,8 +230,9 @@ def put_mask(
     fr = get_frame(session, demo_id, index)
     demo = fr.demo
     arr = media.decode_mask(data, (demo.height, demo.width))
-    sha, created = blobs.put_bytes(media.encode_mask(arr))
-    try:
+    new = NewBlobs(blobs)
+    sha = new.put(media.encode_mask(arr))
+    with new.discarded_on_error():
         m = session.scalar(select(Mask).where(Mask.frame_id == fr.id, Mask.kind == k.value))
         old = None
         if m is None:
@@ -242,10 +243,6 @@ def put_mask(
         session.flush()
         if old and old != sha:
             schedule_gc(session, [old])
-    except BaseException:
-        if created:
-            blobs.delete(sha)
-        raise
     return m
 
 

@@ -27,7 +27,7 @@ from server.services.uploads import (
     safe_extract,
 )
 from server.settings import Settings
-from storage.blobs import BlobStore
+from storage.blobs import BlobStore, NewBlobs
 from storage.db import Database
 from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource, utcnow
 
@@ -56,25 +56,17 @@ class EncodedFrame:
 
 @dataclass
 class EncodedRecording:
-    """A recording written to the blob store, not yet in the database; ``created`` lists new blobs."""
+    """A recording written to the blob store, not yet in the database; ``blobs`` knows which blobs are new."""
 
     recording: Recording
     frames: list[EncodedFrame]
-    created: list[str]
-
-    def discard(self, blobs: BlobStore) -> None:
-        for sha in self.created:
-            blobs.delete(sha)
+    blobs: NewBlobs
 
     @contextmanager
-    def inserting(self, db: Database, blobs: BlobStore) -> Iterator[Session]:
+    def inserting(self, db: Database) -> Iterator[Session]:
         """One write transaction for this recording's rows; if it fails, the blobs it created are removed."""
-        try:
-            with db.write() as s:
-                yield s
-        except BaseException:
-            self.discard(blobs)
-            raise
+        with self.blobs.discarded_on_error(), db.write() as s:
+            yield s
 
 
 def encode_recording(
@@ -93,13 +85,8 @@ def encode_recording(
     K = rec.intrinsics
     shape = (K.height, K.width)
     n = rec.num_frames if max_frames is None else min(rec.num_frames, max_frames)
-    out = EncodedRecording(recording=rec, frames=[], created=[])
-
-    def put(data: bytes) -> str:
-        sha, created = blobs.put_bytes(data)
-        if created:
-            out.created.append(sha)
-        return sha
+    out = EncodedRecording(recording=rec, frames=[], blobs=NewBlobs(blobs))
+    put = out.blobs.put
 
     def encode_one(i: int) -> EncodedFrame:
         where = f"{rec.source}: frame {i}"
@@ -143,20 +130,19 @@ def encode_recording(
         return ef
 
     # A few threads (OpenCV's PNG codec releases the GIL); only that many frames are in memory at once.
-    try:
-        with ThreadPoolExecutor(max_workers=max(1, settings.import_threads), thread_name_prefix="import") as ex:
-            try:
-                for ef in ex.map(encode_one, range(n)):
-                    out.frames.append(ef)
-                    i = ef.index
-                    if progress is not None and (i % 10 == 0 or i == n - 1):
-                        progress((i + 1) / n, f"stored frame {i + 1}/{n}")
-            except BaseException:
-                ex.shutdown(wait=True, cancel_futures=True)
-                raise
-    except BaseException:
-        out.discard(blobs)
-        raise
+    with (
+        out.blobs.discarded_on_error(),
+        ThreadPoolExecutor(max_workers=max(1, settings.import_threads), thread_name_prefix="import") as ex,
+    ):
+        try:
+            for ef in ex.map(encode_one, range(n)):
+                out.frames.append(ef)
+                i = ef.index
+                if progress is not None and (i % 10 == 0 or i == n - 1):
+                    progress((i + 1) / n, f"stored frame {i + 1}/{n}")
+        except BaseException:
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
     return out
 
 
@@ -203,7 +189,7 @@ def import_recording(
 ) -> int:
     """Validate and store every frame, then insert Demo + Frames + Masks in one short transaction."""
     enc = encode_recording(rec, blobs=blobs, settings=settings, progress=progress)
-    with enc.inserting(db, blobs) as s:
+    with enc.inserting(db) as s:
         ts = rec.time_steps
         demo = Demo(
             name=name[:200],
@@ -270,7 +256,7 @@ def store_live(
     state: dict[str, object] | None = None,
 ) -> int:
     enc = encode_recording(rec, blobs=blobs, settings=settings, max_frames=1, masks=False)
-    with enc.inserting(db, blobs) as s:
+    with enc.inserting(db) as s:
         f = enc.frames[0]
         live = LiveScene(
             name=(name or "live")[:200],

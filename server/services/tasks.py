@@ -25,6 +25,7 @@ from server.jobs.runner import Progress, WorkerContext
 from server.services import media
 from server.services.ingest import import_recording, store_live
 from server.services.recordings import bad_frames, demo_recording, live_recording
+from storage.blobs import NewBlobs
 from storage.gc import schedule_gc
 from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource, Run, Trajectory, WarpResult, utcnow
 
@@ -194,27 +195,24 @@ def write_masks(
     overwrite a user's work), with it every mask of those frames is replaced: a kind the new result has
     no mask for on such a frame is deleted."""
     encoded: list[tuple[str, int, str]] = []
-    created: list[str] = []
+    new = NewBlobs(ctx.blobs)
     with ctx.db.read() as s:
         demo = s.get(Demo, demo_id)
         if demo is None:
             raise DittoError(f"demo {demo_id} was deleted while segmenting")
         shape = (demo.height, demo.width)
-    for kind, frames in masks.items():
-        k = MaskKind(kind)
-        for i, m in frames.items():
-            if only_frames is not None and int(i) not in only_frames:
-                continue
-            arr = np.asarray(m, dtype=bool)
-            if arr.shape != shape:
-                raise DittoError(
-                    f"segmentation returned a {k.value} mask of shape {arr.shape} for frame {i}, expected {shape}"
-                )
-            sha, new = ctx.blobs.put_bytes(media.encode_mask(arr))
-            if new:
-                created.append(sha)
-            encoded.append((k.value, int(i), sha))
-    try:
+    with new.discarded_on_error():
+        for kind, frames in masks.items():
+            k = MaskKind(kind)
+            for i, m in frames.items():
+                if only_frames is not None and int(i) not in only_frames:
+                    continue
+                arr = np.asarray(m, dtype=bool)
+                if arr.shape != shape:
+                    raise DittoError(
+                        f"segmentation returned a {k.value} mask of shape {arr.shape} for frame {i}, expected {shape}"
+                    )
+                encoded.append((k.value, int(i), new.put(media.encode_mask(arr))))
         with ctx.db.write() as s:
             frame_ids = dict(s.execute(select(Frame.index, Frame.id).where(Frame.demo_id == demo_id)).all())
             existing = {
@@ -245,10 +243,6 @@ def write_masks(
                         old.append(row.sha)
                         s.delete(row)
             schedule_gc(s, old)
-    except BaseException:
-        for sha in created:
-            ctx.blobs.delete(sha)
-        raise
     return n
 
 

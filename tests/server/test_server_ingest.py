@@ -1,20 +1,25 @@
-"""server/services/ingest: a recording is stored whole (blobs + rows) or not at all."""
+"""A recording (server/services/ingest) or a job's masks (services/tasks.write_masks) are stored whole,
+blobs and rows, or not at all."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from server_testlib import H, W, frames
 from sqlalchemy import func, select
 
 from ditto_core.camera import Intrinsics
+from ditto_core.errors import DittoError
 from ditto_core.recording import MaskKind, Recording
+from server.jobs.runner import context_for
 from server.services import ingest
+from server.services.tasks import write_masks
 from server.settings import Settings
 from storage.blobs import BlobStore
 from storage.db import Database
-from storage.models import Demo, Frame, LiveScene, Mask
+from storage.models import Demo, Frame, LiveScene, Mask, MaskSource
 
 
 def _stores(tmp_path: Path) -> tuple[Settings, Database, BlobStore]:
@@ -72,3 +77,17 @@ def test_a_failed_insert_leaves_no_rows_and_no_blobs(
             ingest.store_live(_recording(), db=db, blobs=blobs, settings=settings, name="l")
     assert _counts(db) == (0, 0, 0, 0)
     assert list(blobs.iter_shas()) == []
+
+
+def test_masks_of_a_failed_write_leave_no_blobs(settings: Settings, demo: dict) -> None:
+    ctx = context_for(settings)
+    before = set(ctx.blobs.iter_shas())
+    m = np.zeros((H, W), bool)
+    m[3:9, 4:12] = True
+    wrong = np.ones((H + 1, W), bool)  # the second mask does not fit the demo: nothing is written
+    with pytest.raises(DittoError, match="shape"):
+        write_masks(ctx, demo["id"], {"hand": {0: m, 1: wrong}}, source=MaskSource.AUTO, only_frames=None)
+    assert set(ctx.blobs.iter_shas()) == before  # frame 0's new hand mask was removed again
+    with ctx.db.read() as s:
+        assert s.scalar(select(func.count()).select_from(Mask).where(Mask.kind == "hand")) == 0
+    ctx.db.dispose()

@@ -10,7 +10,7 @@ import pytest
 from sqlalchemy import inspect, text
 from sqlalchemy.exc import IntegrityError
 
-from storage.blobs import BlobNotFound, BlobStore, ChecksumMismatch
+from storage.blobs import BlobNotFound, BlobStore, ChecksumMismatch, NewBlobs
 from storage.db import Database
 from storage.gc import delete_unreferenced, referenced
 from storage.models import Demo, Frame
@@ -84,3 +84,18 @@ def test_gc_deletes_only_unreferenced_blobs_after_commit(tmp_path: Path) -> None
         assert referenced(s, [keep, drop]) == {keep}
         assert delete_unreferenced(s, store, [keep, drop]) == 1
     assert set(store.iter_shas()) == {keep}
+
+
+def test_new_blobs_discard_only_what_they_created(tmp_path: Path) -> None:
+    store = BlobStore(tmp_path / "b", fsync=False)
+    shared, _ = store.put_bytes(b"referenced by an earlier row")
+    new = NewBlobs(store)
+    with pytest.raises(RuntimeError, match="write failed"), new.discarded_on_error():
+        assert new.put(b"referenced by an earlier row") == shared  # existed: not this write's
+        fresh = new.put(b"this write's blob")
+        assert new.created == [fresh] and store.exists(fresh)
+        raise RuntimeError("write failed")
+    assert list(store.iter_shas()) == [shared] and new.created == []
+    with new.discarded_on_error():  # a write that succeeds keeps its blobs
+        kept = new.put(b"kept")
+    assert set(store.iter_shas()) == {shared, kept}
