@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ditto_core.camera import Intrinsics, lift_pixels, valid_depth
+from ditto_core.camera import Intrinsics, lift_pixels, mask_bounds, valid_depth
 from ditto_core.rigid import rotation_angle
 
 __all__ = ["DirectRefinement", "refine_motion_direct", "photometric_agreement", "se3_exp", "motion_change"]
@@ -82,19 +82,32 @@ def _sample(field: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def _box(mask: np.ndarray, pad: int) -> tuple[int, int, int, int]:
-    vs, us = np.nonzero(mask)
+    """The box (x0, y0, x1, y1) of a non-empty mask grown by ``pad`` px, clipped to the image."""
     h, w = mask.shape
-    return (
-        max(0, int(us.min()) - pad),
-        max(0, int(vs.min()) - pad),
-        min(w, int(us.max()) + pad + 1),
-        min(h, int(vs.max()) + pad + 1),
-    )
+    x0, y0, x1, y1 = mask_bounds(mask) or (0, 0, w, h)
+    return max(0, x0 - pad), max(0, y0 - pad), min(w, x1 + pad), min(h, y1 + pad)
+
+
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array (the same order statistics and mean), without its overhead."""
+    n = len(x)
+    h = n // 2
+    p = np.partition(x, [h - 1, h, n - 1] if n % 2 == 0 and n > 1 else [h, n - 1])
+    if np.isnan(p[-1]):
+        return float("nan")
+    return float((p[h - 1] + p[h]) / 2) if n % 2 == 0 else float(p[h])
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays: ``np.cross``'s arithmetic (same values), without its overhead."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
 
 
 def _huber_weights(r: np.ndarray, k: float = 1.345) -> np.ndarray:
     """Huber IRLS weights divided by the squared robust scale (1.4826 MAD), so terms of different units add."""
-    scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) + 1e-9
+    scale = 1.4826 * _median(np.abs(r - _median(r))) + 1e-9
     return np.minimum(1.0, k * scale / np.maximum(np.abs(r), 1e-12)) / scale**2
 
 
@@ -184,6 +197,8 @@ def refine_motion_direct(
         B = cv2.GaussianBlur(gb, (0, 0), s)
         gx = cv2.Sobel(B, cv2.CV_32F, 1, 0, ksize=3) / 8.0
         gy = cv2.Sobel(B, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        # one 4-channel field, sampled once per iteration (cv2.remap gives each channel the same values as alone)
+        F = np.dstack([B, gx, gy, mb_c])
         Ia = A[va - ay0, ua - ax0].astype(np.float64)
         for _ in range(iterations):
             its += 1
@@ -192,15 +207,16 @@ def refine_motion_direct(
             u = fx * Y[:, 0] / z + cx
             v = fy * Y[:, 1] / z + cy
             ok = (z > 0) & (u > 1) & (u < wb - 2) & (v > 1) & (v < hb - 2)
-            ok &= _sample(mb_c, u, v) > 0.99
+            Fs = _sample(F, u, v)
+            ok &= Fs[:, 3] > 0.99
             used = int(ok.sum())
             if used < 6:
                 break
-            u, v, Y, z, Iao = u[ok], v[ok], Y[ok], z[ok], Ia[ok]
-            r = _sample(B, u, v).astype(np.float64) - (gain * Iao + bias)
-            Gx, Gy = _sample(gx, u, v), _sample(gy, u, v)
+            u, v, Y, z, Iao, Fs = u[ok], v[ok], Y[ok], z[ok], Ia[ok], Fs[ok]
+            r = Fs[:, 0].astype(np.float64) - (gain * Iao + bias)
+            Gx, Gy = Fs[:, 1], Fs[:, 2]
             Jp = np.stack([Gx * fx / z, Gy * fy / z, -(Gx * fx * Y[:, 0] + Gy * fy * Y[:, 1]) / z**2], axis=1)
-            J = np.concatenate([np.cross(Y, Jp), Jp, -Iao[:, None], -np.ones((used, 1))], axis=1)
+            J = np.concatenate([_cross(Y, Jp), Jp, -Iao[:, None], -np.ones((used, 1))], axis=1)
             w = _huber_weights(r)
             Jw = J * w[:, None]
             H = Jw.T @ J
@@ -212,7 +228,7 @@ def refine_motion_direct(
                 if og.sum() >= 6:
                     Yg, Ng = Y[og], Nb[og]
                     rg = np.einsum("ij,ij->i", Ng, Yg - Pb[og])
-                    Jg = np.concatenate([np.cross(Yg, Ng), Ng], axis=1)
+                    Jg = np.concatenate([_cross(Yg, Ng), Ng], axis=1)
                     wg = _huber_weights(rg) * geometric_weight
                     Jgw = Jg * wg[:, None]
                     H[:6, :6] += Jgw.T @ Jg

@@ -7,8 +7,9 @@ from arrays with :meth:`Recording.from_arrays`.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -93,6 +94,28 @@ class Recording:
         if not m.any():
             raise InvalidRecording(f"{self.source}: the {MaskKind(kind).value} mask of frame {i} is empty")
         return m
+
+    def with_mask_cache(self, size: int = 64) -> Recording:
+        """The same recording with its last ``size`` loaded masks kept (read-only views, least recently used
+        dropped first): extraction asks for the same frame's masks many times (a 640x480 PNG decode each)."""
+        memo: OrderedDict[tuple[MaskKind, int], np.ndarray | None] = OrderedDict()
+        load = self.load_mask
+
+        def _mask(kind: MaskKind, i: int) -> np.ndarray | None:
+            key = (kind, i)
+            if key in memo:
+                memo.move_to_end(key)
+                return memo[key]
+            m = load(kind, i)
+            if m is not None:
+                m = m.view()
+                m.flags.writeable = False
+            memo[key] = m
+            if len(memo) > size:
+                memo.popitem(last=False)
+            return m
+
+        return replace(self, load_mask=_mask)
 
     @classmethod
     def from_arrays(

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from ditto_core.camera import Intrinsics, lift_pixels
+from ditto_core.camera import Intrinsics, lift_pixels, mask_bounds
 from ditto_core.correspondence.base import CorrespondenceMethod, Correspondences
 from ditto_core.errors import TrackingFailed
 from ditto_core.rigid import RigidFit, fit_rigid_ransac
@@ -63,41 +63,70 @@ def lift_correspondences(
 
 def _crop_box(mask: np.ndarray, margin: int | None) -> tuple[int, int, int, int]:
     h, w = mask.shape
-    if margin is None:
+    box = mask_bounds(mask)
+    if margin is None or box is None:
         return 0, 0, w, h
-    vs, us = np.nonzero(mask)
-    bw, bh = int(us.max() - us.min() + 1), int(vs.max() - vs.min() + 1)
-    m = max(int(margin), bw // 2, bh // 2)
-    return (
-        max(0, int(us.min()) - m),
-        max(0, int(vs.min()) - m),
-        min(w, int(us.max()) + m + 1),
-        min(h, int(vs.max()) + m + 1),
-    )
+    x0, y0, x1, y1 = box
+    m = max(int(margin), (x1 - x0) // 2, (y1 - y0) // 2)
+    return max(0, x0 - m), max(0, y0 - m), min(w, x1 + m), min(h, y1 + m)
 
 
-def fill_outside(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Copy of (H, W, 3) ``image`` with the pixels outside ``mask`` set to the mean colour inside it."""
-    out = image.copy()
-    if mask.any():
-        out[~mask] = image[mask].mean(axis=0).astype(image.dtype)
+def mean_colour(image: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
+    """(3,) mean colour (image dtype, truncated) of (H, W, 3) ``image`` inside ``mask``; None when it is empty.
+
+    Only the mask's box is read (the same pixels in the same order as ``image[mask]``, so the same value)."""
+    box = mask_bounds(mask)
+    if box is None:
+        return None
+    x0, y0, x1, y1 = box
+    return image[y0:y1, x0:x1][mask[y0:y1, x0:x1]].mean(axis=0).astype(image.dtype)
+
+
+def fill_outside(image: np.ndarray, mask: np.ndarray, colour: np.ndarray | None = None) -> np.ndarray:
+    """Copy of (H, W, 3) ``image`` with the pixels outside ``mask`` set to ``colour`` (default: the mean colour
+    inside ``mask``, :func:`mean_colour`; the image unchanged when the mask is empty)."""
+    import cv2
+
+    if colour is None:
+        colour = mean_colour(image, mask)
+    if colour is None:
+        return image.copy()
+    out = np.empty_like(image)
+    out[:] = np.asarray(colour, dtype=image.dtype)
+    cv2.copyTo(image, np.asarray(mask, dtype=bool).view(np.uint8), out)  # the object's own pixels
     return out
 
 
+def _centroid(mask: np.ndarray) -> tuple[float, float]:
+    """Mean pixel (u, v) of a non-empty (H, W) bool mask, read on its box only (integer sums, so exactly
+    ``np.nonzero(mask)``'s means)."""
+    x0, y0, x1, y1 = mask_bounds(mask) or (0, 0, mask.shape[1], mask.shape[0])
+    vs, us = np.nonzero(mask[y0:y1, x0:x1])
+    n = len(us)
+    return (int(us.sum()) + n * x0) / n, (int(vs.sum()) + n * y0) / n
+
+
 def _tight_crops(
-    mask_a: np.ndarray, mask_b: np.ndarray, margin: int, target: int, max_upscale: int
+    mask_a: np.ndarray,
+    mask_b: np.ndarray,
+    margin: int,
+    target: int,
+    max_upscale: int,
+    margin_max: int | None = None,
 ) -> tuple[tuple[int, int, int, int], tuple[int, int], int]:
-    """a's crop box (x0, y0, x1, y1) around its mask, b's crop origin (same size, centred on b's mask by the
-    mask-centroid shift) and the integer upscaling factor."""
+    """a's crop box (x0, y0, x1, y1) around its mask (its box plus max(margin, half the box side), the half box
+    capped at ``margin_max``), b's crop origin (same size, centred on b's mask by the mask-centroid shift) and
+    the integer upscaling factor."""
     h, w = mask_a.shape
-    va, ua = np.nonzero(mask_a)
-    vb, ub = np.nonzero(mask_b)
-    bw, bh = int(ua.max() - ua.min() + 1), int(va.max() - va.min() + 1)
-    m = max(int(margin), max(bw, bh) // 2)
-    x0, y0 = max(0, int(ua.min()) - m), max(0, int(va.min()) - m)
-    x1, y1 = min(w, int(ua.max()) + m + 1), min(h, int(va.max()) + m + 1)
-    bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
-    by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
+    (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
+    ax0, ay0, ax1, ay1 = mask_bounds(mask_a) or (0, 0, 1, 1)
+    bw, bh = ax1 - ax0, ay1 - ay0
+    half = max(bw, bh) // 2
+    m = max(int(margin), half if margin_max is None else min(half, int(margin_max)))
+    x0, y0 = max(0, ax0 - m), max(0, ay0 - m)
+    x1, y1 = min(w, ax1 + m), min(h, ay1 + m)
+    bx = int(np.clip(x0 + round(ub - ua), 0, w - (x1 - x0)))
+    by = int(np.clip(y0 + round(vb - va), 0, h - (y1 - y0)))
     scale = int(np.clip(np.ceil(target / max(bw, bh)), 1, max(1, max_upscale))) if target > 0 else 1
     return (x0, y0, x1, y1), (bx, by), scale
 
@@ -111,18 +140,22 @@ def _correspond_tight(
     margin: int,
     target: int,
     max_upscale: int,
+    margin_max: int | None = None,
 ) -> Correspondences:
-    """Correspondences on tight, re-centred, upscaled crops of the mask-filled images (full-image pixels).
+    """Correspondences on tight, re-centred, upscaled crops of the images, filled outside the masks with the
+    object's mean colour (:func:`fill_outside`; full-image pixels).
 
     With an upscaling factor s only the correspondences of crop pixels on every s-th row and column are kept
     (one per original pixel, so inlier counts stay comparable); their positions are mapped back exactly."""
     import cv2
 
-    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale)
+    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale, margin_max)
     cw, ch = x1 - x0, y1 - y0
-    A = rgb_a[y0:y1, x0:x1]
-    B = rgb_b[by : by + ch, bx : bx + cw]
     M = mask_a[y0:y1, x0:x1]
+    # filled outside the masks with the object's mean colour: on the crops only (the same pixels as filling
+    # the whole images first)
+    A = fill_outside(rgb_a[y0:y1, x0:x1], M, mean_colour(rgb_a, mask_a))
+    B = fill_outside(rgb_b[by : by + ch, bx : bx + cw], mask_b[by : by + ch, bx : bx + cw], mean_colour(rgb_b, mask_b))
     if s > 1:
         size = (cw * s, ch * s)
         A = cv2.resize(A, size, interpolation=cv2.INTER_CUBIC)
@@ -137,6 +170,35 @@ def _correspond_tight(
         (c.points_a + 0.5) / scale - 0.5 + np.array([x0, y0], dtype=np.float64),
         (c.points_b + 0.5) / scale - 0.5 + np.array([bx, by], dtype=np.float64),
         c.confidence,
+    )
+
+
+def _correspond_crop(
+    method: CorrespondenceMethod,
+    rgb_a: np.ndarray,
+    mask_a: np.ndarray,
+    rgb_b: np.ndarray,
+    mask_b: np.ndarray | None,
+    crop_margin: int | None,
+) -> Correspondences:
+    """Correspondences on a's crop around its mask (``crop_margin``; None or different image sizes: the whole
+    images) and b's crop of the same size, re-centred on ``mask_b`` when given (full-image pixels)."""
+    if crop_margin is None or rgb_a.shape != rgb_b.shape:
+        return method(rgb_a, rgb_b, mask_a)
+    x0, y0, x1, y1 = _crop_box(mask_a, crop_margin)
+    bx, by = x0, y0
+    if mask_b is not None:
+        # Centre b's window on b's mask so that large motions between sampled frames (100+ px on the
+        # benchmark) become small residual flow: a re-detection crop, as the paper does with CNOS.
+        (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
+        h, w = mask_b.shape
+        bx = int(np.clip(x0 + round(ub - ua), 0, w - (x1 - x0)))
+        by = int(np.clip(y0 + round(vb - va), 0, h - (y1 - y0)))
+    corr = method(rgb_a[y0:y1, x0:x1], rgb_b[by : by + (y1 - y0), bx : bx + (x1 - x0)], mask_a[y0:y1, x0:x1])
+    return Correspondences(
+        corr.points_a + np.array([x0, y0], dtype=np.float64),
+        corr.points_b + np.array([bx, by], dtype=np.float64),
+        corr.confidence,
     )
 
 
@@ -156,6 +218,7 @@ def estimate_motion(
     max_correspondences: int | None = 20000,
     crop_margin: int | None = None,
     tight_margin: int | None = None,
+    tight_margin_max: int | None = None,
     crop_target: int = 0,
     max_upscale: int = 1,
     seed: int = 0,
@@ -165,8 +228,9 @@ def estimate_motion(
     ``mask_b`` (optional, the object mask in image b): when given, both images are filled outside their masks
     (:func:`fill_outside`) before the correspondences are computed, and with ``crop_margin`` b's crop is
     centred on b's mask (same size as a's crop around a's mask). With ``mask_b`` and ``tight_margin`` the
-    crops are tight instead (box + max(tight_margin, half the box)) and upscaled by an integer factor until the
-    object's box side reaches ``crop_target`` pixels (at most ``max_upscale``).
+    crops are tight instead (box + max(tight_margin, half the box, capped at ``tight_margin_max``)) and
+    upscaled by an integer factor until the object's box side reaches ``crop_target`` pixels (at most
+    ``max_upscale``).
 
     Returns:
         (fit, number of lifted pairs, timings {"correspondences", "fit"} in seconds, (N, 2) inlier pixels in b).
@@ -177,33 +241,17 @@ def estimate_motion(
     """
     t0 = time.perf_counter()
     use_b = mask_b is not None and mask_b.shape == rgb_b.shape[:2] and bool(mask_b.any())
-    if use_b:
-        assert mask_b is not None
-        rgb_a = fill_outside(rgb_a, mask_a)
-        rgb_b = fill_outside(rgb_b, mask_b)
     if use_b and tight_margin is not None and rgb_a.shape == rgb_b.shape:
         assert mask_b is not None
-        corr = _correspond_tight(method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale)
-    elif crop_margin is not None and rgb_a.shape == rgb_b.shape:
-        x0, y0, x1, y1 = _crop_box(mask_a, crop_margin)
-        bx, by = x0, y0
-        if use_b:
-            # Centre b's window on b's mask so that large motions between sampled frames (100+ px on the
-            # benchmark) become small residual flow: a re-detection crop, as the paper does with CNOS.
-            assert mask_b is not None
-            va, ua = np.nonzero(mask_a)
-            vb, ub = np.nonzero(mask_b)
-            h, w = mask_b.shape
-            bx = int(np.clip(x0 + round(ub.mean() - ua.mean()), 0, w - (x1 - x0)))
-            by = int(np.clip(y0 + round(vb.mean() - va.mean()), 0, h - (y1 - y0)))
-        corr = method(rgb_a[y0:y1, x0:x1], rgb_b[by : by + (y1 - y0), bx : bx + (x1 - x0)], mask_a[y0:y1, x0:x1])
-        corr = Correspondences(
-            corr.points_a + np.array([x0, y0], dtype=np.float64),
-            corr.points_b + np.array([bx, by], dtype=np.float64),
-            corr.confidence,
+        corr = _correspond_tight(
+            method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale, tight_margin_max
         )
     else:
-        corr = method(rgb_a, rgb_b, mask_a)
+        if use_b:
+            assert mask_b is not None
+            rgb_a = fill_outside(rgb_a, mask_a)
+            rgb_b = fill_outside(rgb_b, mask_b)
+        corr = _correspond_crop(method, rgb_a, mask_a, rgb_b, mask_b if use_b else None, crop_margin)
     t1 = time.perf_counter()
     if max_correspondences is not None and len(corr) > max_correspondences:
         keep = np.random.default_rng(seed).choice(len(corr), size=max_correspondences, replace=False)

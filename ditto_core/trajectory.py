@@ -116,6 +116,7 @@ def extract_trajectory(
     """
     cfg = config or ExtractConfig()
     t_begin = time.perf_counter()
+    recording = recording.with_mask_cache()
     report = progress or (lambda f, s: None)
     report(0.0, "sampling frames")
     frames, warns = sample_frames_with_masks(recording, cfg.frames, bad_frames, cfg.min_object_pixels)
@@ -207,6 +208,7 @@ def extract_trajectory(
                 max_correspondences=cfg.max_correspondences,
                 crop_margin=cfg.crop_margin,
                 tight_margin=cfg.crop_margin_tight if cfg.crop_margin is not None else None,
+                tight_margin_max=cfg.crop_margin_tight_max,
                 crop_target=cfg.crop_target,
                 max_upscale=cfg.max_upscale,
                 seed=seed,
@@ -292,9 +294,13 @@ def extract_trajectory(
                     return g
         return None
 
-    def tracked(fa: int, fb: int, seed: int, depth: int, hand: bool) -> tuple[np.ndarray, StepMetrics] | str:
-        """The step, re-estimated through intermediate frames when the direct estimate fails or is weak."""
-        res = direct(fa, fb, seed, hand)
+    def tracked(
+        fa: int, fb: int, seed: int, depth: int, hand: bool, res: tuple[np.ndarray, StepMetrics] | str | None = None
+    ) -> tuple[np.ndarray, StepMetrics] | str:
+        """The step, re-estimated through intermediate frames when the direct estimate (``res``, computed when
+        not given) fails or is weak."""
+        if res is None:
+            res = direct(fa, fb, seed, hand)
         thin = (fa, fb, hand) in sparse or (depth < cfg.retrack_disputed and (fa, fb, hand) in disputed)
         if not isinstance(res, str) and not res[1].weak and not thin:
             return res
@@ -318,13 +324,38 @@ def extract_trajectory(
             return M2 @ M1, sub
         return res
 
+    def stays_weak(fa: int, fb: int) -> bool:
+        """Whether tracking the object alone from fa to fb is weak through any intermediate frames: it shows
+        fewer than ``min_inliers`` pixels at fa (every chain's first step starts there: inliers <= pixels)
+        and no frame of [fa, fb] is tracked with the hand (which would add the hand's pixels)."""
+        m, hand = tracking_mask(recording, fa, cfg.min_object_pixels)
+        if hand or m is None or int(m.sum()) >= cfg.min_inliers:
+            return False
+        return not any(
+            g not in bad_set and tracking_mask(recording, g, cfg.min_object_pixels)[1] for g in range(fa + 1, fb + 1)
+        )
+
     def step(fa: int, fb: int, seed: int) -> tuple[np.ndarray, StepMetrics] | str:
         before = set(proxied)
-        res = tracked(fa, fb, seed, 0, False)
+        res0 = direct(fa, fb, seed, False)
+        res_h: tuple[np.ndarray, StepMetrics] | str | None = None
+        hand_frames: set[int] = set()
+        if (isinstance(res0, str) or res0[1].weak) and can_add_hand(fa, fb) and stays_weak(fa, fb):
+            # The object alone cannot give a good step (too few pixels): track with the hand first and skip the
+            # object-only re-tracking when that is good (the result that the order below would adopt anyway).
+            start = set(proxied)
+            res_h = tracked(fa, fb, seed, 0, True)
+            if not isinstance(res_h, str) and not res_h[1].weak:
+                return res_h
+            hand_frames = proxied - start
+            proxied.intersection_update(start)
+        res = tracked(fa, fb, seed, 0, False, res0)
         if (isinstance(res, str) or res[1].weak) and can_add_hand(fa, fb):
             # a small or mostly hidden object: track it together with the hand holding it
             kept = set(proxied)
-            res_h = tracked(fa, fb, seed, 0, True)
+            if res_h is None:
+                res_h = tracked(fa, fb, seed, 0, True)
+            proxied.update(hand_frames)
             better = not isinstance(res_h, str) and (
                 isinstance(res, str) or not res_h[1].weak or res_h[1].inliers > res[1].inliers
             )
