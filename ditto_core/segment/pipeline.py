@@ -25,10 +25,12 @@ from ditto_core.camera import lift_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.segment.articulated import apply_split, refine_poses, split_parts
+from ditto_core.segment.boundary import fill_dropouts, hand_band
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector
 from ditto_core.segment.prompts import Prompt, refine_mask
 from ditto_core.segment.propagate import (
+    ColorModel,
     color_reclaim,
     color_veto,
     complete_edges,
@@ -190,6 +192,10 @@ def segment_recording(
     sec_distance, secondary_source = secondary.distance, secondary.source
     # 6. masks for every frame
     masks: dict[MaskKind, dict[int, np.ndarray]] = {k: {} for k in MaskKind}
+    # the background's colours (frame 0 outside the object and the hand): depth-less outline pixels of
+    # this colour are the other side of the silhouette (fill_dropouts)
+    bg_colors = ColorModel()
+    bg_colors.add(rgb0, ~dilate_mask(obj.mask0, 2) & ~hand0.mask)
     frames: list[FrameReport] = []
     good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
     hidden: list[int] = []
@@ -237,6 +243,12 @@ def segment_recording(
                 # vetoed pixels are hand only where they join the hand; elsewhere (hand-like colours of a wooden
                 # base next to the object) they are just not the object
                 hm = (hm | touching(vetoed, hm)) & ~reclaim
+                # the dilated hand hull overlaps the object's outline by a few px: object-coloured pixels there
+                # are object, except fingers lying in front of its rendered surface
+                band = hand_band(
+                    rgb_t, om, hm, obj.colors, hand_colors, exclude=in_front(sil, zb, depth, hm, cfg.finger_depth)
+                )
+                om, hm = om | band, hm & ~band
                 # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
                 # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees); after the
                 # release anywhere connected to it (a dropped ball falls away from where its track let go)
@@ -255,6 +267,9 @@ def segment_recording(
                     region = above_table(heights, depth, cfg) & ~hm & ~om
                     sm = grow_mask(sec_vis & ~om, region, depth, cfg.propagate) & ~om & ~hm
         om = complete_edges(om, depth, hm)
+        if obj.colors.total and hand_colors.total:  # the sensor's dropout ring, a few px wide: object-coloured
+            rgb_t = rgb_cache[t] if t in rgb_cache else recording.rgb(t)
+            om = fill_dropouts(om, rgb_t, depth, obj.colors, [hand_colors, bg_colors], exclude=hm)
         if sm is not None:
             sm = complete_edges(sm & ~om, depth, hm | om)
         hid = None

@@ -1,6 +1,6 @@
 """Table plane and the objects standing on it, from one depth image (paper Sec. III-A, without SAM).
 
-The table is the dominant plane of the depth image (open3d RANSAC, ``segment_plane``); what stands
+The table is the dominant plane of the depth image (seeded numpy RANSAC + least squares); what stands
 more than ``min_height`` above it is split into segments by connected components in image space,
 cut at depth discontinuities, so two touching objects at different depths stay apart. These
 segments play the role of SAM's "segment everything" masks in the paper's appendix heuristic.
@@ -16,7 +16,16 @@ import numpy as np
 from ditto_core.camera import Intrinsics, lift_depth, valid_depth
 from ditto_core.errors import SegmentationFailed
 
-__all__ = ["TabletopConfig", "Plane", "Segment", "Tabletop", "fit_table_plane", "plane_heights", "segment_tabletop"]
+__all__ = [
+    "TabletopConfig",
+    "Plane",
+    "Segment",
+    "Tabletop",
+    "fit_table_plane",
+    "ransac_plane",
+    "plane_heights",
+    "segment_tabletop",
+]
 
 
 @dataclass(frozen=True)
@@ -24,7 +33,7 @@ class TabletopConfig:
     """Options of the table-plane fit and the clustering above it."""
 
     plane_threshold: float = 0.008  # m, RANSAC inlier distance of the table plane
-    plane_iterations: int = 300  # RANSAC iterations of open3d's segment_plane
+    plane_iterations: int = 300  # RANSAC hypotheses of the plane fit
     plane_stride: int = 4  # lift every n-th pixel for the plane fit (speed)
     min_height: float = 0.012  # m, a point this far above the plane belongs to an object
     height_noise: float = 0.01  # m per m^2 of depth: the threshold grows with depth^2 (stereo/ToF noise)
@@ -35,7 +44,7 @@ class TabletopConfig:
     max_extent: float = 0.6  # m, larger segments are walls or furniture, not tabletop objects
     fill_holes: bool = True  # a tray's or box's floor enclosed by its rim belongs to it (as SAM would say)
     floor_height: float = 0.004  # m: inside a segment's convex hull, pixels this high are its floor
-    seed: int = 0  # RANSAC seed (open3d's global random seed)
+    seed: int = 0  # RANSAC seed (the fit is deterministic for a seed)
 
 
 @dataclass(frozen=True)
@@ -121,7 +130,10 @@ class Tabletop:
 
 
 def fit_table_plane(depth: np.ndarray, K: Intrinsics, config: TabletopConfig | None = None) -> Plane:
-    """Fit the dominant plane of a depth image with open3d RANSAC.
+    """Fit the dominant plane of a depth image by RANSAC, then least squares on its inliers.
+
+    Deterministic for a given ``config.seed`` (numpy's generator; open3d's parallel ``segment_plane``
+    returned one of two planes run to run despite its seed, and every mask downstream moved with it).
 
     Args:
         depth: (H, W) float depth in metres (NaN/0 invalid).
@@ -130,8 +142,6 @@ def fit_table_plane(depth: np.ndarray, K: Intrinsics, config: TabletopConfig | N
     Raises:
         SegmentationFailed: fewer than 100 valid depth pixels or no plane found.
     """
-    import open3d as o3d
-
     cfg = config or TabletopConfig()
     s = max(int(cfg.plane_stride), 1)
     d = np.asarray(depth, dtype=np.float32)
@@ -141,20 +151,58 @@ def fit_table_plane(depth: np.ndarray, K: Intrinsics, config: TabletopConfig | N
     pts, _ = lift_depth(sub, K)
     if pts.shape[0] < 100:
         raise SegmentationFailed(f"table plane: only {pts.shape[0]} valid depth pixels, need at least 100")
-    o3d.utility.random.seed(int(cfg.seed))
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    model, inliers = pc.segment_plane(
-        distance_threshold=float(cfg.plane_threshold), ransac_n=3, num_iterations=int(cfg.plane_iterations)
-    )
-    a, b, c, off = (float(x) for x in model)
-    n = np.array([a, b, c], dtype=np.float64)
-    norm = float(np.linalg.norm(n))
-    if not np.isfinite(norm) or norm < 1e-9:
-        raise SegmentationFailed("table plane: RANSAC returned a degenerate plane")
-    n, off = n / norm, off / norm
+    n, off, inl = ransac_plane(pts, cfg.plane_threshold, cfg.plane_iterations, np.random.default_rng(cfg.seed))
     if off < 0:  # orient so that the camera (origin) is above the plane
         n, off = -n, -off
-    return Plane(normal=n, offset=off, inlier_ratio=len(inliers) / pts.shape[0])
+    return Plane(normal=n, offset=off, inlier_ratio=float(inl.mean()))
+
+
+def _plane_lsq(p: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane of (N, 3) points: (unit normal (3,), offset) with normal . p + offset = 0."""
+    c = p.mean(axis=0)
+    _, _, Vt = np.linalg.svd(p - c, full_matrices=False)
+    nrm = Vt[2]
+    return nrm, float(-nrm @ c)
+
+
+def ransac_plane(
+    pts: np.ndarray, threshold: float, iterations: int, rng: np.random.Generator, *, batch: int = 50
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """RANSAC plane of (N, 3) points (metres): (unit normal (3,), offset, inlier mask (N,) bool).
+
+    ``iterations`` 3-point hypotheses (scored in batches by their inlier count within ``threshold``),
+    the best one refitted twice by least squares on its inliers. Same ``rng`` state, same plane.
+
+    Raises:
+        SegmentationFailed: every hypothesis was degenerate (collinear samples).
+    """
+    p = np.asarray(pts, dtype=np.float64)
+    best_n, best_off, best_count = None, 0.0, -1
+    for start in range(0, max(int(iterations), 1), batch):
+        k = min(batch, int(iterations) - start) if iterations > 0 else 1
+        idx = rng.integers(0, p.shape[0], size=(k, 3))
+        a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
+        nrm = np.cross(b - a, c - a)
+        norm = np.linalg.norm(nrm, axis=1)
+        ok = norm > 1e-12
+        if not ok.any():
+            continue
+        nrm, a = nrm[ok] / norm[ok, None], a[ok]
+        off = -np.einsum("ij,ij->i", nrm, a)
+        counts = (np.abs(p @ nrm.T + off) < threshold).sum(axis=0)
+        j = int(np.argmax(counts))  # first of the best: ties resolve the same way every run
+        if counts[j] > best_count:
+            best_n, best_off, best_count = nrm[j], float(off[j]), int(counts[j])
+    if best_n is None:
+        raise SegmentationFailed("table plane: RANSAC returned a degenerate plane")
+    n, off = best_n, best_off
+    inl = np.abs(p @ n + off) < threshold
+    for _ in range(2):
+        if inl.sum() < 3:
+            break
+        n, off = _plane_lsq(p[inl])
+        inl = np.abs(p @ n + off) < threshold
+    return n, off, inl
 
 
 def plane_heights(depth: np.ndarray, K: Intrinsics, plane: Plane) -> np.ndarray:

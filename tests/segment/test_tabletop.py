@@ -54,3 +54,30 @@ def test_empty_depth_raises() -> None:
     _, depth, K = real_frame("mustard")
     with pytest.raises(SegmentationFailed, match="valid depth pixels"):
         fit_table_plane(np.full_like(depth, np.nan), K)
+
+
+def test_plane_fit_is_deterministic_and_least_squares_on_the_inliers() -> None:
+    from ditto_core.camera import Intrinsics
+    from ditto_core.segment.tabletop import ransac_plane
+
+    rng = np.random.default_rng(3)
+    # a tilted table z = 1 + 0.2 y (noise 2 mm) with 30 % clutter above it
+    xy = rng.uniform(-0.5, 0.5, (4000, 2))
+    table = np.column_stack([xy, 1 + 0.2 * xy[:, 1] + rng.normal(0, 0.002, 4000)])
+    clutter = np.column_stack([rng.uniform(-0.2, 0.2, (1700, 2)), rng.uniform(0.6, 0.95, 1700)])
+    pts = np.vstack([table, clutter])
+    n, off, inl = ransac_plane(pts, 0.008, 300, np.random.default_rng(0))
+    true = np.array([0.0, 0.2, -1.0]) / np.linalg.norm([0.0, 0.2, -1.0])
+    assert abs(abs(float(n @ true)) - 1) < 1e-4
+    assert inl[:4000].mean() > 0.99 and inl[4000:].mean() < 0.01
+    # the same seed gives the same plane, bit for bit (open3d's parallel RANSAC did not)
+    n2, off2, inl2 = ransac_plane(pts, 0.008, 300, np.random.default_rng(0))
+    assert (n == n2).all() and off == off2 and (inl == inl2).all()
+    # through fit_table_plane on a depth image: identical over repeated calls
+    K = Intrinsics(fx=300.0, fy=300.0, cx=40.0, cy=30.0, width=80, height=60)
+    v = np.arange(60, dtype=np.float64)[:, None]
+    depth = np.repeat(1.0 / (1 - 0.2 * (v - 30) / 300), 80, axis=1).astype(np.float32)
+    depth[20:30, 30:50] = 0.8  # a box on it
+    planes = [fit_table_plane(depth, K) for _ in range(3)]
+    assert all((p.normal == planes[0].normal).all() and p.offset == planes[0].offset for p in planes)
+    assert planes[0].offset > 0 and planes[0].inlier_ratio > 0.8

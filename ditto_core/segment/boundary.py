@@ -1,0 +1,103 @@
+"""The object mask's boundary: the thin band the hand mask and the depth sensor take from it.
+
+Two kinds of object pixels sit on the object's outline and are lost by the depth-based re-fit:
+
+- pixels of the (dilated) hand mask right next to the object mask whose colour is the object's: the
+  mediapipe hull is dilated by a fraction of the hand's size, so it overlaps the object by a few px all
+  along the fingers (a ball's rim between them, the sponge next to the thumb). :func:`hand_band` gives
+  back the pixels within ``band`` px of the object mask that are ``ratio`` times likelier under the
+  object's frame-0 colours than under the hand's, pixel by pixel (no blob size: the band is thin);
+- pixels without depth around the silhouette (sensors drop depth at depth discontinuities, a few px
+  wide): :func:`fill_dropouts` grows the mask through depth-less pixels, up to ``rings`` px, keeping
+  those whose colour is at least as likely under the object's colours as under the hand's and the
+  background's (the frame-0 image outside the object), so the dropout ring's other half (the table,
+  the container behind it) stays out.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ditto_core.camera import valid_depth
+from ditto_core.segment.propagate import ColorModel, color_veto
+
+__all__ = ["hand_band", "fill_dropouts"]
+
+
+def _ring(mask: np.ndarray, r: int) -> np.ndarray:
+    """(H, W) bool pixels within ``r`` px (chessboard distance) of ``mask``, not in it."""
+    k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+    return cv2.dilate(mask.astype(np.uint8), k).astype(bool) & ~mask
+
+
+def hand_band(
+    rgb: np.ndarray,
+    obj: np.ndarray,
+    hand: np.ndarray,
+    obj_colors: ColorModel,
+    hand_colors: ColorModel,
+    *,
+    band: int = 3,
+    ratio: float = 2.0,
+    exclude: np.ndarray | None = None,
+) -> np.ndarray:
+    """(H, W) bool pixels of ``hand`` within ``band`` px of ``obj`` that are clearly object-coloured.
+
+    ``rgb`` (H, W, 3) uint8; ``obj``, ``hand`` (H, W) bool masks of the frame; a pixel counts when its
+    colour is ``ratio`` times likelier under ``obj_colors`` than under ``hand_colors``.
+    ``exclude``: pixels never given (fingers recognised by depth, in front of the object's surface).
+    Empty when either colour model is nearly empty (see :func:`~ditto_core.segment.propagate.color_veto`).
+    """
+    if not obj.any() or not hand.any() or band <= 0:
+        return np.zeros(obj.shape, dtype=bool)
+    cand = _ring(obj, band) & hand
+    if exclude is not None:
+        cand &= ~exclude
+    return color_veto(rgb, cand, hand_colors, obj_colors, ratio)
+
+
+def fill_dropouts(
+    mask: np.ndarray,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    obj_colors: ColorModel,
+    others: list[ColorModel],
+    *,
+    rings: int = 3,
+    exclude: np.ndarray | None = None,
+) -> np.ndarray:
+    """``mask`` (H, W) bool grown through depth-less pixels next to it, up to ``rings`` px, by colour.
+
+    A depth-less pixel (``depth`` NaN/0) joins when it touches the growing mask and its colour is at
+    least as likely under ``obj_colors`` as under every model in ``others`` (the hand, the background);
+    pixels of ``exclude`` (the hand mask) never join. With no usable colour model every depth-less
+    neighbour within ``rings`` px joins.
+    """
+    if not mask.any():
+        return mask
+    free = ~valid_depth(depth)
+    if exclude is not None:
+        free &= ~exclude
+    if not free.any():
+        return mask
+    x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+    H, W = mask.shape
+    pad = rings + 1
+    sl = (slice(max(y - pad, 0), min(y + h + pad, H)), slice(max(x - pad, 0), min(x + w + pad, W)))
+    m, fr = mask[sl].copy(), free[sl]
+    cand = _ring(m, rings) & fr
+    if not cand.any():
+        return mask
+    ok = cand.copy()
+    for other in others:
+        ok &= ~color_veto(rgb[sl], cand, obj_colors, other, 1.0)
+    k3 = np.ones((3, 3), np.uint8)
+    for _ in range(rings):  # ring by ring: only pixels connected to the mask through accepted pixels
+        add = cv2.dilate(m.astype(np.uint8), k3).astype(bool) & ok & ~m
+        if not add.any():
+            break
+        m |= add
+    out = mask.copy()
+    out[sl] = m
+    return out
