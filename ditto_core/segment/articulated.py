@@ -29,6 +29,7 @@ __all__ = [
     "PartSplit",
     "part_votes",
     "part_labels",
+    "fill_by_color",
     "fill_nearest",
     "refine_motion",
     "split_parts",
@@ -53,6 +54,10 @@ def part_votes(
     hands: list[np.ndarray],
     K: Intrinsics,
     tolerance: float,
+    *,
+    colors: np.ndarray | None = None,
+    images: list[np.ndarray] | None = None,
+    color_tolerance: float = 60.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per point, in how many frames the static and the moving hypothesis agree with the measured depth.
 
@@ -62,13 +67,19 @@ def part_votes(
         depths: per test frame, (H, W) metres (NaN/0 invalid).
         hands: per test frame, (H, W) bool hand masks (a covered point votes for neither).
         tolerance: metres at 1 m (+ 0.02 m per m^2 of depth).
+        colors: optional (N, 3) float colours of the points in frame 0, with ``images`` (per test frame,
+            (H, W, 3) float, smoothed the same way): a hypothesis also needs the colour at the point's
+            projection within ``color_tolerance`` (RGB distance). Depth alone cannot tell a carcass rail
+            flush with the drawer front from the front: moved with the drawer it lands on the moved front's
+            plane; its colour does not.
 
     Returns:
         (static_votes, moving_votes), each (N,) int.
     """
     s_votes = np.zeros(points.shape[0], dtype=np.int64)
     m_votes = np.zeros(points.shape[0], dtype=np.int64)
-    for M, depth, hand in zip(motions, depths, hands, strict=True):
+    imgs: list[np.ndarray | None] = list(images) if images is not None and colors is not None else [None] * len(depths)
+    for M, depth, hand, img in zip(motions, depths, hands, imgs, strict=True):
         h, w = depth.shape
         vd = valid_depth(depth)
         for votes, T in ((s_votes, np.eye(4)), (m_votes, M)):
@@ -83,6 +94,9 @@ def part_votes(
             good = vd[v[idx], u[idx]] & ~hand[v[idx], u[idx]]
             with np.errstate(invalid="ignore"):
                 good &= np.abs(z - Q[idx, 2]) < tolerance + 0.02 * Q[idx, 2] ** 2
+            if img is not None and colors is not None:
+                diff = img[v[idx], u[idx]] - colors[idx]
+                good &= np.einsum("ij,ij->i", diff, diff) < color_tolerance**2
             votes[idx[good]] += 1
     return s_votes, m_votes
 
@@ -194,6 +208,13 @@ def split_parts(
     for t, d in zip(frames, depths, strict=True):  # the moving hypothesis: the tracked motion, re-fitted to depth
         free = ~_static_consistent(P, d, K, cfg.depth_tolerance)
         motions.append(refine_motion(P[free], obj.poses[t], depth0, d, K, cfg.depth_tolerance, rng)[0])
+    images = None
+    colors = None
+    if cfg.color_tolerance > 0:  # colours smoothed over the texture's grain (sub-pixel motion errors)
+        kb = (cfg.color_blur, cfg.color_blur)
+        rgb0 = cv2.blur(np.asarray(recording.rgb(0), dtype=np.float32), kb)
+        colors = rgb0[vs, us]
+        images = [cv2.blur(np.asarray(recording.rgb(t), dtype=np.float32), kb) for t in frames]
     s_votes, m_votes = part_votes(
         P,
         motions,
@@ -203,6 +224,9 @@ def split_parts(
         [np.zeros(depth0.shape, dtype=bool)] * len(frames),
         K,
         cfg.depth_tolerance,
+        colors=colors,
+        images=images,
+        color_tolerance=cfg.color_tolerance,
     )
     static, moving = part_labels(s_votes, m_votes)
     strict = static & (s_votes > m_votes)  # static with evidence against the motion, not only a tie
@@ -223,12 +247,38 @@ def split_parts(
     ms = cv2.morphologyEx(image(strict).astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~mm
     if ms.sum() < cfg.min_fraction * area or mm.sum() < cfg.min_fraction * area:
         return None
-    # the labels: ties are static; pixels that voted for neither (hidden by the arm in every test frame)
-    # join the nearer part in the image
+    # the labels: ties are static; pixels that voted for neither (hidden by the arm or the pulled part in
+    # every test frame) join the part whose frame-0 colours are clearly theirs, else the nearer part
     ms = cv2.morphologyEx(image(static).astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0
     mm = cv2.morphologyEx(image(moving).astype(np.uint8), cv2.MORPH_OPEN, k).astype(bool) & obj.mask0 & ~ms
+    mm, ms = fill_by_color(recording.rgb(0), obj.mask0, mm, ms, cfg.fill_color_ratio)
     mm, ms = fill_nearest(obj.mask0, mm, ms)
     return PartSplit(moving=mm, static=ms, frames=frames)
+
+
+def fill_by_color(
+    rgb: np.ndarray, region: np.ndarray, a: np.ndarray, b: np.ndarray, ratio: float = 2.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Give pixels of ``region`` (H, W) bool in neither ``a`` nor ``b`` to the part whose colours they clearly have.
+
+    Colour models (:class:`~ditto_core.segment.propagate.ColorModel`) of ``rgb`` (H, W, 3) uint8 under
+    ``a`` and ``b``; a pixel joins a part when its colour is ``ratio`` times likelier under that part's
+    model (a carcass rail the pulled drawer hid in every test frame has the carcass's colour, not the
+    front's). The others stay unassigned. ``ratio`` <= 0: nothing is assigned.
+    """
+    from ditto_core.segment.propagate import ColorModel
+
+    rest = region & ~a & ~b
+    if ratio <= 0 or not rest.any() or not a.any() or not b.any():
+        return a, b
+    ca, cb = ColorModel(), ColorModel()
+    ca.add(rgb, a)
+    cb.add(rgb, b)
+    idx = ColorModel.index(rgb[rest])
+    la, lb = ca.likelihood(idx), cb.likelihood(idx)
+    to_a, to_b = np.zeros_like(rest), np.zeros_like(rest)
+    to_a[rest], to_b[rest] = la > ratio * lb, lb > ratio * la
+    return a | to_a, b | to_b
 
 
 def fill_nearest(region: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,6 +21,9 @@ class PartConfig:
     frames: int = 6  # at most this many test frames
     min_fraction: float = 0.15  # split only when the static and the moving part each hold this share of pixels
     depth_tolerance: float = 0.01  # m (+ 0.02 m per m^2 of depth): measured vs hypothesised depth
+    color_tolerance: float = 60.0  # RGB distance of the smoothed colours, measured vs frame 0 (0: depth only)
+    color_blur: int = 7  # px, box filter of the colours compared
+    fill_color_ratio: float = 2.0  # unvoted pixels join the part whose colours are this much likelier (0: off)
 
 
 @dataclass(frozen=True)

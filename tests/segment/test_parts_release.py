@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels
@@ -74,6 +75,41 @@ def test_part_votes_separate_carcass_and_drawer() -> None:
     # the carcass votes static (except where the pulled drawer hides it), the drawer votes moving
     assert moving[is_drawer].mean() > 0.85 and not moving[~is_drawer].any()
     assert static[~is_drawer].mean() > 0.6 and not static[is_drawer].any()
+
+
+def test_part_votes_with_colours_keep_the_flush_carcass_rim_static() -> None:
+    # a white carcass wall at 1 m with a brown drawer front flush in it, pulled 10 cm towards the camera:
+    # moved with the drawer, the wall's rim next to the front lands on the moved front's plane (depth agrees,
+    # a "moving" vote); its colour does not agree there
+    h, w = K.height, K.width
+    us, vs = np.meshgrid(np.arange(w), np.arange(h))
+    drawer = (us > 50) & (us < 110) & (vs > 40) & (vs < 80)
+    uv = np.stack([us.ravel(), vs.ravel()], axis=1).astype(np.float64)
+    P = lift_pixels(uv, np.full(uv.shape[0], 1.0), K)
+    is_drawer = drawer.ravel()
+    white, brown = np.array([230.0, 230.0, 230.0]), np.array([110.0, 60.0, 30.0])
+    colors = np.where(is_drawer[:, None], brown, white)
+    depths, images, motions = [], [], []
+    for pull in (0.06, 0.08, 0.1):
+        M = _translation([0.0, 0.3 * pull, -pull])  # the camera looks down at it: the front moves down in the image
+        Q = P.copy()
+        Q[is_drawer] = P[is_drawer] @ M[:3, :3].T + M[:3, 3]
+        _, zb = render_points(Q, K, close=3)
+        sil, _ = render_points(Q[is_drawer], K, close=3)
+        # around the pulled front its brown box shows (side walls, at about the front's depth)
+        box = cv2.dilate(sil.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool) & ~sil
+        zb[box] = 1.0 - pull
+        zb[~np.isfinite(zb)] = np.nan
+        depths.append(zb)
+        images.append(np.where((sil | box)[..., None], brown, white).astype(np.float32))
+        motions.append(M)
+    hands = [np.zeros((h, w), bool)] * 3
+    s0, m0 = part_votes(P, motions, depths, hands, K, tolerance=0.01)
+    rim = ~is_drawer & (m0 > s0)
+    assert rim.sum() > 50  # the ambiguity exists with depth alone
+    s, m = part_votes(P, motions, depths, hands, K, tolerance=0.01, colors=colors, images=images)
+    assert not (~is_drawer & (m > s)).any()  # with colours no carcass point votes "moving" ...
+    assert (m > s)[is_drawer].mean() > 0.85  # ... and the drawer still does
 
 
 def test_refine_motion_removes_the_tracking_lag() -> None:
@@ -212,3 +248,29 @@ def test_pixels_hidden_in_every_test_frame_join_the_nearer_part() -> None:
     # nothing labelled on one side: nothing is invented
     fa2, fb2 = fill_nearest(region, a, np.zeros_like(region))
     assert (fa2 == a).all() and not fb2.any()
+
+
+def test_unvoted_pixels_join_the_part_of_their_colour() -> None:
+    from ditto_core.segment.articulated import fill_by_color
+
+    rgb = np.zeros((40, 60, 3), np.uint8)
+    rgb[:] = (230, 230, 230)  # the white carcass ...
+    rgb[10:30, 10:50] = (110, 60, 30)  # ... around a brown drawer front
+    region = np.zeros((40, 60), bool)
+    region[5:35, 5:55] = True  # the frame-0 segment: front + carcass rails
+    moving = np.zeros_like(region)
+    moving[12:28, 12:48] = True  # the voted front, its 2 px rim unvoted
+    static = np.zeros_like(region)
+    static[5:8, 5:55] = True  # the voted top rail; the side and bottom rails next to the front unvoted
+    a, b = fill_by_color(rgb, region, moving, static)
+    assert a[10:30, 10:50].all() and not (a & ~moving)[:10].any()  # the front's rim joins the front ...
+    assert b[30:35, 5:55].all() and b[10:30, 5:10].all()  # ... the rails (nearer the front) the carcass
+    assert not (a & b).any()
+    # the nearest-part rule alone would give the rails next to the front to the front
+    from ditto_core.segment.articulated import fill_nearest
+
+    a2, _ = fill_nearest(region, moving, static)
+    assert a2[30:35, 20:40].any()
+    # a ratio of 0 assigns nothing
+    a4, b4 = fill_by_color(rgb, region, moving, static, ratio=0)
+    assert (a4 == moving).all() and (b4 == static).all()
