@@ -31,7 +31,8 @@ class SegmentConfig:
     """Options of :func:`segment_recording` (one sub-config per stage)."""
 
     hand: HandConfig = field(default_factory=HandConfig)
-    table: TabletopConfig = field(default_factory=TabletopConfig)
+    # the deterministic plane fit: the same masks every run
+    table: TabletopConfig = field(default_factory=lambda: TabletopConfig(plane_fit="numpy"))
     propagate: PropagateConfig = field(default_factory=PropagateConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
     parts: PartConfig = field(default_factory=PartConfig)  # articulated objects: moving part vs carcass

@@ -1,9 +1,10 @@
 """Table plane and the objects standing on it, from one depth image (paper Sec. III-A, without SAM).
 
-The table is the dominant plane of the depth image (seeded numpy RANSAC + least squares); what stands
-more than ``min_height`` above it is split into segments by connected components in image space,
-cut at depth discontinuities, so two touching objects at different depths stay apart. These
-segments play the role of SAM's "segment everything" masks in the paper's appendix heuristic.
+The table is the dominant plane of the depth image (RANSAC: seeded numpy + least squares for the
+segmentation, deterministic); what stands more than ``min_height`` above it is split into segments
+by connected components in image space, cut at depth discontinuities, so two touching objects at
+different depths stay apart. These segments play the role of SAM's "segment everything" masks in
+the paper's appendix heuristic.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import cv2
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_depth, valid_depth
-from ditto_core.errors import SegmentationFailed
+from ditto_core.errors import InvalidConfig, SegmentationFailed
 
 __all__ = [
     "TabletopConfig",
@@ -44,7 +45,11 @@ class TabletopConfig:
     max_extent: float = 0.6  # m, larger segments are walls or furniture, not tabletop objects
     fill_holes: bool = True  # a tray's or box's floor enclosed by its rim belongs to it (as SAM would say)
     floor_height: float = 0.004  # m: inside a segment's convex hull, pixels this high are its floor
-    seed: int = 0  # RANSAC seed (the fit is deterministic for a seed)
+    seed: int = 0  # RANSAC seed
+    # "numpy": seeded RANSAC + least squares, the same plane every run (the segmentation's); "open3d": open3d's
+    # parallel segment_plane, which returns one of nearly equal planes run to run despite the seed (the
+    # registration and the robot's perception keep it: their searches were tuned on it)
+    plane_fit: str = "open3d"
 
 
 @dataclass(frozen=True)
@@ -130,10 +135,11 @@ class Tabletop:
 
 
 def fit_table_plane(depth: np.ndarray, K: Intrinsics, config: TabletopConfig | None = None) -> Plane:
-    """Fit the dominant plane of a depth image by RANSAC, then least squares on its inliers.
+    """Fit the dominant plane of a depth image by RANSAC (``config.plane_fit``).
 
-    Deterministic for a given ``config.seed`` (numpy's generator; open3d's parallel ``segment_plane``
-    returned one of two planes run to run despite its seed, and every mask downstream moved with it).
+    ``"numpy"`` (the segmentation's): seeded RANSAC then least squares on its inliers, deterministic for a
+    ``config.seed``; open3d's parallel ``segment_plane`` (``"open3d"``) returns one of two planes run to
+    run despite its seed, and every segmentation mask downstream moved with it.
 
     Args:
         depth: (H, W) float depth in metres (NaN/0 invalid).
@@ -151,10 +157,32 @@ def fit_table_plane(depth: np.ndarray, K: Intrinsics, config: TabletopConfig | N
     pts, _ = lift_depth(sub, K)
     if pts.shape[0] < 100:
         raise SegmentationFailed(f"table plane: only {pts.shape[0]} valid depth pixels, need at least 100")
-    n, off, inl = ransac_plane(pts, cfg.plane_threshold, cfg.plane_iterations, np.random.default_rng(cfg.seed))
+    if cfg.plane_fit == "numpy":
+        n, off, inl = ransac_plane(pts, cfg.plane_threshold, cfg.plane_iterations, np.random.default_rng(cfg.seed))
+    elif cfg.plane_fit == "open3d":
+        n, off, inl = _open3d_plane(pts, cfg)
+    else:
+        raise InvalidConfig(f"unknown plane_fit {cfg.plane_fit!r}; valid options are numpy, open3d")
     if off < 0:  # orient so that the camera (origin) is above the plane
         n, off = -n, -off
     return Plane(normal=n, offset=off, inlier_ratio=float(inl.mean()))
+
+
+def _open3d_plane(pts: np.ndarray, cfg: TabletopConfig) -> tuple[np.ndarray, float, np.ndarray]:
+    import open3d as o3d
+
+    o3d.utility.random.seed(int(cfg.seed))
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    model, inliers = pc.segment_plane(
+        distance_threshold=float(cfg.plane_threshold), ransac_n=3, num_iterations=int(cfg.plane_iterations)
+    )
+    n = np.array([float(x) for x in model[:3]], dtype=np.float64)
+    norm = float(np.linalg.norm(n))
+    if not np.isfinite(norm) or norm < 1e-9:
+        raise SegmentationFailed("table plane: RANSAC returned a degenerate plane")
+    inl = np.zeros(pts.shape[0], dtype=bool)
+    inl[np.asarray(inliers, dtype=np.int64)] = True
+    return n / norm, float(model[3]) / norm, inl
 
 
 def _plane_lsq(p: np.ndarray) -> tuple[np.ndarray, float]:

@@ -78,6 +78,13 @@ def test_plane_fit_is_deterministic_and_least_squares_on_the_inliers() -> None:
     v = np.arange(60, dtype=np.float64)[:, None]
     depth = np.repeat(1.0 / (1 - 0.2 * (v - 30) / 300), 80, axis=1).astype(np.float32)
     depth[20:30, 30:50] = 0.8  # a box on it
-    planes = [fit_table_plane(depth, K) for _ in range(3)]
+    from ditto_core.errors import InvalidConfig
+    from ditto_core.segment.config import SegmentConfig
+    from ditto_core.segment.tabletop import TabletopConfig
+
+    assert SegmentConfig().table.plane_fit == "numpy"  # the segmentation's plane is the deterministic one
+    planes = [fit_table_plane(depth, K, SegmentConfig().table) for _ in range(3)]
     assert all((p.normal == planes[0].normal).all() and p.offset == planes[0].offset for p in planes)
     assert planes[0].offset > 0 and planes[0].inlier_ratio > 0.8
+    with pytest.raises(InvalidConfig, match="valid options are numpy, open3d"):
+        fit_table_plane(depth, K, TabletopConfig(plane_fit="sam"))
