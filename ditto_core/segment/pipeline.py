@@ -129,7 +129,7 @@ def segment_recording(
         for seg in table0.segments[: cfg.max_candidates]:
             if (seg.mask & taken).sum() > 0.3 * seg.area:
                 continue
-            m = grow_to_table(seg.mask, table0.heights, depth0, cfg) & ~taken & ~hand0.mask
+            m = grow_to_table(seg.mask, table0.heights, depth0, cfg, K.fy) & ~taken & ~hand0.mask
             tr = make_track(m, rgb0, depth0, K, "auto", rng, cfg)
             if tr is not None:
                 tracks.append(tr)

@@ -137,11 +137,21 @@ def subsample(p: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     return p if p.shape[0] <= n else p[rng.choice(p.shape[0], n, replace=False)]
 
 
-def grow_to_table(mask: np.ndarray, heights: np.ndarray, depth: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
-    """Extend a segment down to its contact with the table (the strip below ``min_height``)."""
+def grow_to_table(
+    mask: np.ndarray, heights: np.ndarray, depth: np.ndarray, cfg: SegmentConfig, fy: float | None = None
+) -> np.ndarray:
+    """Extend a segment down to its contact with the table (the strip below ``min_height``).
+
+    The growth reaches 8 px, or with ``fy`` (px) 1.5x the image height of that strip on a face turned to
+    the camera at the segment's median depth (a sponge's side 50 cm away: 13 px), at most 32 px.
+    """
     with np.errstate(invalid="ignore"):
         low = valid_depth(depth) & (heights > cfg.bottom_height)
-    return grow_mask(mask, low, depth, replace(cfg.propagate, grow_radius=8))
+    r = 8
+    z = depth[mask & valid_depth(depth)]
+    if fy is not None and z.size:
+        r = int(min(max(np.ceil(1.5 * fy * cfg.table.min_height / float(np.median(z))), 8), 32))
+    return grow_mask(mask, low, depth, replace(cfg.propagate, grow_radius=r))
 
 
 def make_track(

@@ -82,3 +82,23 @@ def test_pixels_in_front_of_the_rendered_surface_are_not_the_object() -> None:
     got = in_front(sil, zb, depth, np.ones_like(sil), 0.006)
     assert got[5:15, 8:10].all() and got.sum() == 20
     assert not in_front(sil, zb, depth, np.zeros_like(sil), 0.006).any()
+
+
+def test_grow_to_table_reaches_the_table_at_the_segment_depth() -> None:
+    from ditto_core.segment.config import SegmentConfig
+    from ditto_core.segment.track import grow_to_table
+
+    cfg = SegmentConfig()
+    # a face turned to the camera at 0.5 m (fy 600 px: 0.83 mm per image row) standing on the table at row 60
+    fy, z = 600.0, 0.5
+    rows = np.arange(80, dtype=np.float64)[:, None]
+    heights = np.repeat((60 - rows) * z / fy, 40, axis=1).astype(np.float32)
+    depth = np.full((80, 40), z, np.float32)
+    seg = heights > cfg.table.min_height  # the tabletop segment stops 12 mm above the table
+    strip = (heights > cfg.bottom_height) & ~seg  # ~11 rows down to 3 mm above it
+    assert strip.any(axis=1).sum() > 9
+    near = grow_to_table(seg, heights, depth, cfg)  # 8 px without the camera's focal length
+    assert not (near & strip).all() and (near & ~seg).any()
+    full = grow_to_table(seg, heights, depth, cfg, fy)
+    assert (full & strip).sum() == strip.sum()  # the whole strip ...
+    assert not (full & ~seg & ~strip).any()  # ... and nothing of the table below it
