@@ -45,6 +45,7 @@ def _eval(args: argparse.Namespace) -> int:
         frames=args.frames,
         within_modes=tuple(args.within_modes),
         max_live_per_demo=args.max_live,
+        within_only=args.within_only,
     )
     t0 = time.perf_counter()
     out = evaluate(args.data_dir, args.output, cfg, tasks=_tasks(args.tasks) if args.tasks else None)
@@ -82,6 +83,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=["full"],
         choices=["full", "pipeline"],
         help="Table I(a) modes: full = whole images (the paper), pipeline = crop + fill as extraction does",
+    )
+    e.add_argument(
+        "--within-only", action="store_true", help="only Table I(a) (skip extraction, Tables I(b)/II, GT warp errors)"
     )
     e.add_argument("--max-live", type=int, default=None, help="at most this many live demos per demo (default all)")
     e.set_defaults(func=_eval)

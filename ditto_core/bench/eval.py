@@ -70,6 +70,8 @@ class EvalConfig:
     ransac_iterations: int = 1000
     use_gt_masks: bool = True
     seed: int = 0
+    # Only Table I(a) (no extraction, Tables I(b)/II or warp errors): the quick check of a flow change.
+    within_only: bool = False
 
     def __post_init__(self) -> None:
         for s in (*self.within_methods, *self.between_methods, *self.extract_methods):
@@ -194,9 +196,12 @@ def _within(ep: _Episode, methods: dict[str, CorrespondenceMethod], cfg: EvalCon
             for mode in cfg.within_modes:
                 c, dt = _match(method, ra, rb, ma, mb if mode == "pipeline" else None)
                 inl = int(_inside(mb, c.points_b).sum())
+                # A pair without correspondences counts as rate 0 in the mean (the report also gives the mean over
+                # pairs with matches and the pooled rate); target_px bounds the inliers the pair can reach.
                 rows.append(
                     dict(table="I_a", task=ep.task, episode=ep.name, method=spec, mode=mode, frame_a=fa, frame_b=fb,
-                         matches=len(c), inliers=inl, rate=inl / len(c) if len(c) else 0.0, seconds=dt)
+                         matches=len(c), inliers=inl, rate=inl / len(c) if len(c) else 0.0, seconds=dt,
+                         target_px=int(mb.sum()))
                 )  # fmt: skip
     return rows
 
@@ -262,7 +267,7 @@ def evaluate_rows(
         trajs: dict[tuple[str, str], np.ndarray] = {}
         for ep in eps:
             rows += _within(ep, within, cfg)
-            for spec in cfg.extract_methods:
+            for spec in () if cfg.within_only else cfg.extract_methods:
                 t0 = time.perf_counter()
                 try:
                     traj = extract_trajectory(
@@ -287,7 +292,7 @@ def evaluate_rows(
             if progress:
                 progress(done / (2 * total), f"{task}/{ep.name}: within-demo")
         for i, demo in enumerate(eps):
-            lives = [e for j, e in enumerate(eps) if j != i]
+            lives = [] if cfg.within_only else [e for j, e in enumerate(eps) if j != i]
             if cfg.max_live_per_demo is not None:
                 lives = lives[: cfg.max_live_per_demo]
             for live in lives:

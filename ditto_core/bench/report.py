@@ -49,10 +49,20 @@ def summarize(rows: list[dict[str, Any]], cfg: Any) -> dict[str, Any]:
     for r in by["I_a"]:
         groups[(r["mode"], r["method"])].append(r)
     for (mode, spec), rs in groups.items():
+        matched = [r for r in rs if r["matches"] > 0]
+        n_match = sum(r["matches"] for r in rs)
+        reach = [r for r in rs if "target_px" in r]
         t1a[mode][spec] = dict(
             rate=100 * _mean([r["rate"] for r in rs]), inliers=_mean([r["inliers"] for r in rs]),
             seconds=_mean([r["seconds"] for r in rs]), pairs=len(rs),
             min_inliers=float(np.percentile([r["inliers"] for r in rs], 5)),
+            median_inliers=_med([r["inliers"] for r in rs]),
+            # The mean above counts a pair without matches as 0 %; these two are the other readings.
+            rate_matched=100 * _mean([r["rate"] for r in matched]), pairs_without_matches=len(rs) - len(matched),
+            rate_pooled=100 * sum(r["inliers"] for r in rs) / n_match if n_match else float("nan"),
+            pairs_1000=sum(r["inliers"] >= 1000 for r in rs),
+            # Pairs whose target object mask has >= 1000 pixels: only those can reach 1000 inliers at all.
+            pairs_reach_1000=sum(r["target_px"] >= 1000 for r in reach) if reach else None,
         )  # fmt: skip
     out["table_I_a"] = dict(t1a)
 
@@ -177,16 +187,27 @@ def write_markdown(path: Path, summary: dict[str, Any], meta: dict[str, Any]) ->
             "method",
             "inlier rate [%]",
             "inliers [N]",
+            "median inliers",
             "5th pct. inliers",
             "runtime [s]",
             "pairs",
             "paper (% / N / s)",
         ]
         body = [
-            [spec, _f(v["rate"], 1), _f(v["inliers"], 0), _f(v["min_inliers"], 0), _f(v["seconds"], 3),
-             str(v["pairs"]), _paper_text("I_a", spec)]
+            [spec, _f(v["rate"], 1), _f(v["inliers"], 0), _f(v.get("median_inliers", float("nan")), 0),
+             _f(v["min_inliers"], 0), _f(v["seconds"], 3), str(v["pairs"]), _paper_text("I_a", spec)]
             for spec, v in per.items()
         ]  # fmt: skip
+        L += _table(head, body)
+        head = ["method", "rate, pairs with matches [%]", "pairs without matches", "pooled rate [%]",
+                "pairs >= 1000 inliers", "pairs whose target mask >= 1000 px"]  # fmt: skip
+        body = [
+            [spec, _f(v.get("rate_matched", float("nan")), 1), str(v.get("pairs_without_matches", "n/a")),
+             _f(v.get("rate_pooled", float("nan")), 2), str(v.get("pairs_1000", "n/a")),
+             str(v.get("pairs_reach_1000", "n/a"))]
+            for spec, v in per.items()
+        ]  # fmt: skip
+        L += ["The rate above is the mean over pairs, a pair without matches counting as 0 %:", ""]
         L += _table(head, body)
     for kind, per in summary["table_I_b"].items():
         L += [f"## Table I(b): between the start frames of two demonstrations ({kind})", ""]

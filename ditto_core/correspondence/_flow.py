@@ -25,6 +25,7 @@ def flow_correspondences(
     max_points: int | None,
     seed: int,
     color_threshold: float | None = None,
+    edge: np.ndarray | None = None,
 ) -> Correspondences:
     """Correspondences of the pixels of ``mask`` (bool, image a's shape) that pass the forward-backward check.
 
@@ -34,7 +35,9 @@ def flow_correspondences(
     With ``color_threshold`` (RGB units, 0-255), a correspondence whose target colour (bilinear, on a 3x3 box
     blur of both images) differs from its source colour by more than that Euclidean distance is dropped: the
     flows are computed on grey images, and an occluder of similar brightness (a hand over the object) can
-    pass the forward-backward check where the occluded part moves with it.
+    pass the forward-backward check where the occluded part moves with it. Source pixels in ``edge`` (bool,
+    image a's shape; the silhouette of the source region) must also pass the test on the unblurred pixels:
+    there the blur mixes the occluder into the source colour.
     """
     if stride > 1:
         grid = np.zeros_like(mask)
@@ -57,7 +60,10 @@ def flow_correspondences(
     fb_error = np.linalg.norm(target + back - points_a, axis=1)
     keep = inside(target, (h_a, w_a)) & (fb_error < fb_threshold)
     if color_threshold is not None:
-        keep &= _color_consistent(image_a, image_b, points_a, target, keep, color_threshold)
+        keep &= color_consistent(image_a, image_b, points_a, target, keep, color_threshold)
+        if edge is not None:
+            on_edge = edge[vs, us] & keep
+            keep &= ~on_edge | color_consistent(image_a, image_b, points_a, target, on_edge, color_threshold, 1)
     points_a, target, fb_error = points_a[keep], target[keep], fb_error[keep]
     subset = cap_count(len(points_a), max_points, seed)
     if subset is not None:
@@ -67,20 +73,22 @@ def flow_correspondences(
     return Correspondences(points_a, points_b, confidence)
 
 
-def _color_consistent(
+def color_consistent(
     image_a: np.ndarray,
     image_b: np.ndarray,
     points_a: np.ndarray,
     target: np.ndarray,
     keep: np.ndarray,
     threshold: float,
+    window: int = 3,
 ) -> np.ndarray:
-    """(N,) bool: source and target colours (3x3 box-blurred RGB) within ``threshold``; only ``keep`` tested."""
+    """(N,) bool: source and target colours (``window`` x ``window`` box-blurred RGB; 1 = the pixels themselves)
+    within ``threshold``; only ``keep`` tested."""
     out = np.zeros(len(points_a), bool)
     if not keep.any():
         return out
-    blur_a = cv2.blur(image_a, (3, 3)).astype(np.float32)
-    blur_b = cv2.blur(image_b, (3, 3)).astype(np.float32)
+    blur_a = (cv2.blur(image_a, (window, window)) if window > 1 else image_a).astype(np.float32)
+    blur_b = (cv2.blur(image_b, (window, window)) if window > 1 else image_b).astype(np.float32)
     src = blur_a[points_a[keep, 1].astype(np.int64), points_a[keep, 0].astype(np.int64)]
     dst = sample_bilinear(blur_b, target[keep])
     out[keep] = np.linalg.norm(src - dst, axis=1) <= threshold

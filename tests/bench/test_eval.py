@@ -108,3 +108,13 @@ def test_merge_results(tiny_results: Path, tmp_path: Path) -> None:
     (other / "results.json").write_text(json.dumps(doc))
     with pytest.raises(InvalidConfig, match="different configurations"):
         merge_results([tiny_results, other], tmp_path / "bad")
+
+
+def test_within_only_runs_table_I_a_alone(tiny_bench: Path, tmp_path: Path) -> None:
+    cfg = EvalConfig(within_methods=("dis",), between_methods=("dis",), pairs_per_demo=2, within_only=True)
+    out = evaluate(tiny_bench, tmp_path / "res", cfg, show_bar=False)
+    res = json.loads((out / "results.json").read_text())
+    assert {r["table"] for r in res["rows"]} == {"I_a"}
+    assert all(r["target_px"] > 0 for r in res["rows"])
+    assert res["summary"]["table_I_a"]["full"]["dis"]["pairs"] == 4
+    assert "pooled rate" in (out / "results.md").read_text()

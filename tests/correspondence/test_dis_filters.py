@@ -103,3 +103,89 @@ def test_filter_config_errors() -> None:
         DisFlowConfig(coarse_scale=0.0)
     with pytest.raises(InvalidConfig, match="coarse_search"):
         DisFlowConfig(coarse_search=1.5)  # type: ignore[arg-type]
+
+
+def _hand_with_stripe(hidden: bool) -> tuple:  # type: ignore[type-arg]
+    """A textured skin-coloured 'hand' with a 1-px stripe of a ball colour of nearly the same brightness
+    (the tennis ball seen between two fingers); in b the hand moves by (3, 2) px and the stripe is either
+    visible (moved with it) or ``hidden`` (covered by the hand). Returns (image_a, image_b, stripe mask in a,
+    the shift)."""
+    rng = np.random.default_rng(7)
+    h, w = 240, 320
+    from .conftest import texture
+
+    bg = texture(rng, h, w)
+    shade = texture(rng, h, w).astype(np.float64).mean(axis=2, keepdims=True) - 128.0
+    skin = np.clip(np.array([185.0, 160.0, 148.0]) + 0.3 * shade, 0, 255)
+    ball = np.clip(np.array([150.0, 150.0, 80.0]) + 0.3 * shade, 0, 255)
+    hand = np.zeros((h, w), bool)
+    hand[80:160, 120:200] = True
+    stripe = np.zeros((h, w), bool)
+    stripe[100:140, 160] = True
+
+    def draw(show_stripe: bool) -> np.ndarray:
+        img = np.where(hand[..., None], skin, bg)
+        return np.where((stripe & show_stripe)[..., None], ball, img).astype(np.uint8)
+
+    image_a = draw(True)
+    shift = (3.0, 2.0)
+    M = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]]])
+    moved = cv2.warpAffine(draw(not hidden), M, (w, h), flags=cv2.INTER_NEAREST)
+    moved_hand = cv2.warpAffine(hand.astype(np.uint8), M, (w, h), flags=cv2.INTER_NEAREST) > 0
+    image_b = np.where(moved_hand[..., None], moved, bg).astype(np.uint8)
+    return image_a, image_b, stripe, np.array(shift)
+
+
+def test_silhouette_colour_check_drops_a_sliver_that_the_hand_covers() -> None:
+    """A 1-px sliver's 3x3 blur is two thirds hand: the blurred colour check lets its correspondences onto the
+    covering hand through; the unblurred test on silhouette pixels removes them and keeps a visible sliver."""
+    image_a, hidden_b, stripe, shift = _hand_with_stripe(hidden=True)
+    old = DisFlow(DisFlowConfig(color_edge_raw=False))(image_a, hidden_b, stripe)
+    new = DisFlow()(image_a, hidden_b, stripe)
+    n = int(stripe.sum())
+    assert len(old) > 0.5 * n  # FB and blurred colour pass: the hand moves as the ball did
+    assert len(new) < 0.1 * n
+    _, visible_b, _, _ = _hand_with_stripe(hidden=False)
+    kept = DisFlow()(image_a, visible_b, stripe)
+    assert len(kept) > 0.8 * n
+    assert np.median(np.linalg.norm(kept.points_b - (kept.points_a + shift), axis=1)) < 0.5
+
+
+def test_window_fallback_only_with_colour_consistent_support() -> None:
+    """The windowed flow (coarse_crop) puts a's and b's windows into full-size fields: inside them the flow is
+    the shift plus DIS's residual, outside the backward flow is huge (the FB check rejects it); and a pair
+    whose shifted candidates fail stays without correspondences rather than taking a wrong window."""
+    pair = make_pair(seed=3, shift=BIG_SHIFT, radius=22.0)
+    method = DisFlow()
+    ga, gb = to_gray(pair.image_a), to_gray(pair.image_b)
+    forward, backward = method._calc_cropped(ga, gb, pair.mask_a, np.array(BIG_SHIFT), 16)
+    vs, us = np.nonzero(pair.mask_a)
+    err = np.linalg.norm(forward[vs, us] - (pair.true_b(np.stack([us, vs], 1)) - np.stack([us, vs], 1)), axis=1)
+    assert np.median(err) < 0.5
+    assert np.all(np.abs(backward[:10, :10]) > 1e3) and np.all(forward[:10, :10] == 0)
+    with pytest.raises(InvalidConfig, match="coarse_crop"):
+        DisFlowConfig(coarse_crop=-1)
+
+
+def test_window_fallback_recovers_when_the_shifted_whole_image_flow_fails(monkeypatch) -> None:
+    """On DITTO-Sim the whole-image flow against the shifted b can lose a small carried object to the
+    (then moving) background; simulated here by a whole-image shifted flow that matches nothing. The window
+    fallback then finds the object; without colour-consistent support (b painted over) it takes nothing."""
+
+    def lost(self, gray_a, gray_b, shift):  # type: ignore[no-untyped-def]
+        h, w = gray_a.shape
+        return np.zeros((h, w, 2), np.float32), np.full((h, w, 2), 1e4, np.float32)
+
+    monkeypatch.setattr(DisFlow, "_calc_shifted", lost)
+    pair = make_pair(seed=3, shift=BIG_SHIFT, radius=22.0)
+    n = int(pair.mask_a.sum())
+    off = DisFlow(DisFlowConfig(coarse_crop=None))(pair.image_a, pair.image_b, pair.mask_a)
+    method = DisFlow()
+    on = method(pair.image_a, pair.image_b, pair.mask_a)
+    correct = lambda c: int((np.linalg.norm(c.points_b - pair.true_b(c.points_a), axis=1) < 1.0).sum())  # noqa: E731
+    assert correct(off) < 0.1 * n
+    assert correct(on) > 0.75 * n and len(on) - correct(on) < 0.05 * n
+    assert method.last_shift is not None and np.abs(method.last_shift - BIG_SHIFT).max() <= 2.0
+    empty_b = np.where(pair.mask_b[..., None], pair.image_a[:1, :1], pair.image_b).astype(np.uint8)
+    none = DisFlow()
+    assert correct(none(pair.image_a, empty_b, pair.mask_a)) == 0 and none.last_shift is None
