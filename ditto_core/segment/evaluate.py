@@ -9,8 +9,11 @@ task first) it reports:
 - hand IoU on frames with a GT hand, and how often a hand-free frame is reported as such;
 - ``t_start``/``t_stop`` errors in frames against the GT grasp/release;
 - seconds per frame (wall clock);
-- the trajectory (``ditto_core.trajectory.extract_trajectory``, GT timing) from our masks versus from
-  the GT masks, both against the GT poses: mean translation/rotation error and the relative loss.
+- the trajectory (``ditto_core.trajectory.extract_trajectory``, GT timing, failed steps as identity) from our
+  masks versus from the GT masks, both against the GT motion, with the product's T = 11 sampled frames and with
+  every frame of the grasp (the stress test): :func:`motion_error`, the mean displacement of the GT object's
+  points under the chained motions since the first sampled frame (origin-independent), its rotation angle, and
+  whether ours loses at most 20 % (:func:`loses_at_most`; the target is judged on the product's T = 11).
 
 Writes a JSON file and prints a markdown table.
 """
@@ -30,7 +33,7 @@ import numpy as np
 
 from ditto_core.recording import MaskKind, Recording, TimeSteps
 
-__all__ = ["evaluate_episode", "main"]
+__all__ = ["evaluate_episode", "gt_object_points", "loses_at_most", "main", "motion_error", "origin_offset"]
 
 
 def iou(a: np.ndarray | None, b: np.ndarray | None) -> float:
@@ -63,8 +66,70 @@ def _step_error(traj: Any, gt: Any) -> float:
     return float(np.mean(errs)) if errs else float("nan")
 
 
+def origin_offset(traj: Any, gt: Any) -> float:
+    """Distance (m) between the trajectory's object-frame origin (the centroid of the points of the mask it was
+    extracted from, first sampled frame) and the GT visible centroid there.
+
+    The chained *poses* of two trajectories differ by this much even when their motions agree, so comparing
+    poses (``_traj_error``) charges a mask's centroid shift as motion error; :func:`motion_error` does not."""
+    f0 = traj.frames[0]
+    c = gt.object_centroid_cam[f0]
+    if not np.all(np.isfinite(c)):
+        c = gt.T_cam_object[f0][:3, 3]
+    return float(np.linalg.norm(np.asarray(traj.T_cam_object[0], dtype=np.float64)[:3, 3] - c))
+
+
+def motion_error(traj: Any, gt: Any, points: np.ndarray) -> dict[str, Any]:
+    """Origin-independent error of a trajectory's chained motions against the GT motions.
+
+    For every sampled frame f the chained camera-frame motion since the first sampled frame f0,
+    ``M_f = T_cam_object(f) T_cam_object(f0)^-1``, and the GT motion ``G_f = gt.motion(f0, f)`` move the same
+    points (the GT object's points at f0, camera frame): the error at f is their mean displacement
+    ``mean_i |M_f p_i - G_f p_i|`` (m), plus the rotation angle of ``R(M_f)^T R(G_f)`` (rad). Both are invariant
+    to the trajectory's choice of object-frame origin and orientation (the T_cam_object(f0) factor cancels),
+    so trajectories from two mask sets are judged by the same points.
+
+    Args:
+        traj: a TrajDocument (``frames``, ``T_cam_object``).
+        gt: the episode's GroundTruth.
+        points: (P, 3) metres, camera frame at ``traj.frames[0]``; P >= 1.
+
+    Returns:
+        ``point_m`` and ``rotation_rad`` (means over the sampled frames, f0's zero included), and the per-frame
+        ``point_per_frame_m``.
+    """
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    T = np.asarray(traj.T_cam_object, dtype=np.float64)
+    T0_inv = np.linalg.inv(T[0])
+    f0 = traj.frames[0]
+    pe, re = [], []
+    for f, Tf in zip(traj.frames, T, strict=True):
+        M, G = Tf @ T0_inv, gt.motion(f0, f)
+        d = (P @ M[:3, :3].T + M[:3, 3]) - (P @ G[:3, :3].T + G[:3, 3])
+        pe.append(float(np.linalg.norm(d, axis=1).mean()))
+        R = M[:3, :3].T @ G[:3, :3]
+        re.append(float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+    return {"point_m": float(np.mean(pe)), "rotation_rad": float(np.mean(re)), "point_per_frame_m": pe}
+
+
+def gt_object_points(rec: Recording, episode_dir: str | Path, gt: Any, frame: int) -> np.ndarray:
+    """(P, 3) the GT object's points at ``frame``: its GT mask lifted with the recording's depth; the GT visible
+    centroid (or the body origin) alone when the GT mask has no valid depth there (hidden in the hand)."""
+    from ditto_core.bench.gt import load_gt_mask
+    from ditto_core.camera import lift_depth
+
+    m = load_gt_mask(episode_dir, MaskKind.OBJECT, frame)
+    if m is not None and m.any():
+        pts, _ = lift_depth(rec.depth(frame), rec.intrinsics, m)
+        if len(pts):
+            return pts
+    c = gt.object_centroid_cam[frame]
+    return (c if np.all(np.isfinite(c)) else gt.T_cam_object[frame][:3, 3]).reshape(1, 3)
+
+
 def _traj_error(traj: Any, gt: Any) -> tuple[float, float]:
-    """Mean translation (m) and rotation (rad) error of a TRAJ document against GT poses."""
+    """Mean translation (m) and rotation (rad) error of a TRAJ document's chained *poses* against the GT poses
+    anchored at the GT visible centroid: origin-dependent (see :func:`origin_offset`), kept for the record."""
     from ditto_core.bench.gt import pipeline_poses
 
     G = pipeline_poses(gt, traj.frames[0])
@@ -75,6 +140,26 @@ def _traj_error(traj: Any, gt: Any) -> tuple[float, float]:
         R = T[:3, :3].T @ G[f][:3, :3]
         re.append(float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
     return float(np.mean(te)), float(np.mean(re))
+
+
+def _traj_row(traj: Any, gt: Any, points: np.ndarray) -> dict[str, Any]:
+    te, _ = _traj_error(traj, gt)
+    me = motion_error(traj, gt, points)
+    return {
+        "point_m": me["point_m"],
+        "rotation_rad": me["rotation_rad"],
+        "point_per_frame_m": me["point_per_frame_m"],
+        "step_m": _step_error(traj, gt),
+        "pose_translation_m": te,
+        "origin_offset_m": origin_offset(traj, gt),
+        "weak_steps": sum(st.weak for st in traj.steps),
+        "frames": list(traj.frames),
+    }
+
+
+# The trajectory protocols: the product's (ExtractConfig's T = 11 sampled frames) and the stress test (every
+# frame of the grasp, ~30 chained steps); failed steps as identity in both.
+PROTOCOLS = ("product", "every")
 
 
 def evaluate_episode(
@@ -154,26 +239,35 @@ def evaluate_episode(
         from ditto_core.trajectory import ExtractConfig, extract_trajectory
 
         gts = TimeSteps(t_start=gt.t_grasp, t_stop=gt.t_release)
-        # every frame of the grasp (consecutive steps) and failed steps as identity, for both mask sets
-        ecfg = ExtractConfig(frames=gt.t_release - gt.t_grasp + 1, on_failure="identity")
-        try:
-            tr_gt = extract_trajectory(replace(with_gt_masks(rec, ep), time_steps=gts), ecfg)
-            tr_ours = extract_trajectory(_with_masks(rec, res.masks, gts), ecfg)
-            (te_g, re_g), (te_o, re_o) = _traj_error(tr_gt, gt), _traj_error(tr_ours, gt)
-            out["traj_gt_masks"] = {
-                "translation_m": te_g,
-                "rotation_rad": re_g,
-                "step_m": _step_error(tr_gt, gt),
-                "weak_steps": sum(st.weak for st in tr_gt.steps),
-            }
-            out["traj_our_masks"] = {
-                "translation_m": te_o,
-                "rotation_rad": re_o,
-                "step_m": _step_error(tr_ours, gt),
-                "weak_steps": sum(st.weak for st in tr_ours.steps),
-            }
-        except Exception as exc:  # noqa: BLE001 - reported per episode, the evaluation goes on
-            out["traj_error"] = f"{type(exc).__name__}: {exc}"
+        recs = {"gt": replace(with_gt_masks(rec, ep), time_steps=gts), "ours": _with_masks(rec, res.masks, gts)}
+        for proto in PROTOCOLS:
+            frames = ExtractConfig().frames if proto == "product" else gt.t_release - gt.t_grasp + 1
+            ecfg = ExtractConfig(frames=frames, on_failure="identity")
+            try:
+                trs = {name: extract_trajectory(r, ecfg) for name, r in recs.items()}
+                pts = gt_object_points(rec, ep, gt, trs["gt"].frames[0])
+                out[f"traj_{proto}"] = {name: _traj_row(tr, gt, pts) for name, tr in trs.items()}
+            except Exception as exc:  # noqa: BLE001 - reported per episode, the evaluation goes on
+                out[f"traj_{proto}_error"] = f"{type(exc).__name__}: {exc}"
+    return out
+
+
+def loses_at_most(gt_err: float, our_err: float, tol: float = 0.2) -> bool:
+    """The target's test: the error from our masks is at most ``1 + tol`` times the GT masks' (or smaller)."""
+    return bool(our_err <= (1.0 + tol) * gt_err)
+
+
+def _traj_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for proto in PROTOCOLS:
+        rs = [r[f"traj_{proto}"] for r in rows if f"traj_{proto}" in r]
+        if not rs:
+            continue
+        for key in ("point_m", "rotation_rad", "step_m"):
+            for name in ("gt", "ours"):
+                out[f"traj_{proto}_{key}_{name}_masks"] = float(np.mean([t[name][key] for t in rs]))
+        ok = sum(loses_at_most(t["gt"]["point_m"], t["ours"]["point_m"]) for t in rs)
+        out[f"traj_{proto}_ours_within_20pct"] = f"{ok}/{len(rs)}"
     return out
 
 
@@ -181,12 +275,6 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     def cat(key: str) -> list[float]:
         return [v for r in rows for v in r.get(key, [])]
 
-    se_g = [r["traj_gt_masks"]["step_m"] for r in rows if "traj_gt_masks" in r]
-    se_o = [r["traj_our_masks"]["step_m"] for r in rows if "traj_our_masks" in r]
-    te_g = [r["traj_gt_masks"]["translation_m"] for r in rows if "traj_gt_masks" in r]
-    te_o = [r["traj_our_masks"]["translation_m"] for r in rows if "traj_our_masks" in r]
-    re_g = [r["traj_gt_masks"]["rotation_rad"] for r in rows if "traj_gt_masks" in r]
-    re_o = [r["traj_our_masks"]["rotation_rad"] for r in rows if "traj_our_masks" in r]
     k_none = "secondary_none_correct"
     ts = [abs(r["t_start_error"]) for r in rows if r["t_start_error"] is not None]
     tp = [abs(r["t_stop_error"]) for r in rows if r["t_stop_error"] is not None]
@@ -203,12 +291,7 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "t_stop_within_2": f"{sum(e <= 2 for e in tp)}/{len(rows)}",
         "seconds_per_frame_mean": float(np.mean([r["seconds_per_frame"] for r in rows])),
         "cpu_seconds_per_frame_mean": float(np.mean([r["cpu_seconds_per_frame"] for r in rows])),
-        "traj_step_error_gt_masks_m": float(np.mean(se_g)) if se_g else None,
-        "traj_step_error_our_masks_m": float(np.mean(se_o)) if se_o else None,
-        "traj_translation_gt_masks_m": float(np.mean(te_g)) if te_g else None,
-        "traj_translation_our_masks_m": float(np.mean(te_o)) if te_o else None,
-        "traj_rotation_gt_masks_rad": float(np.mean(re_g)) if re_g else None,
-        "traj_rotation_our_masks_rad": float(np.mean(re_o)) if re_o else None,
+        **_traj_summary(rows),
     }
 
 
@@ -256,23 +339,28 @@ def main(argv: list[str] | None = None) -> int:
     out.write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1, default=str))
     print(
         "| task | object IoU | secondary IoU / none ok | hand IoU | t_start err | t_stop err | empty obj in grasp "
-        "| s/frame wall / CPU | step err GT / ours (mm) | chained err GT / ours (mm) |"
+        "| s/frame wall / CPU | motion err T=11 GT / ours (mm) | rot T=11 GT / ours (mrad) "
+        "| motion err every frame GT / ours (mm) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        g, o = r.get("traj_gt_masks"), r.get("traj_our_masks")
-        if g is not None and o is not None:
-            traj = f"{g['step_m'] * 1000:.1f} / {o['step_m'] * 1000:.1f} | "
-            traj += f"{g['translation_m'] * 1000:.1f} / {o['translation_m'] * 1000:.1f}"
-        else:
-            traj = f"{r.get('traj_error', '-')} | -"
+        cols = []
+        for proto, keys in (("product", ("point_m", "rotation_rad")), ("every", ("point_m",))):
+            t = r.get(f"traj_{proto}")
+            for key in keys:
+                if t is None:
+                    cols.append(str(r.get(f"traj_{proto}_error", "-")))
+                    continue
+                g, o = t["gt"][key] * 1000, t["ours"][key] * 1000
+                mark = "" if key != "point_m" or loses_at_most(g, o) else " (> +20 %)"
+                cols.append(f"{g:.2f} / {o:.2f}{mark}")
         sec = _fmt(r.get("secondary_iou"))
         if "secondary_none_correct" in r:
             sec = "none: " + ("yes" if r["secondary_none_correct"] else "NO")
         print(
             f"| {r['task']} | {_fmt(r['object_iou'])} | {sec} | {_fmt(r['hand_iou'])} | "
             f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | {len(r['empty_object_frames'])} | "
-            f"{r['seconds_per_frame']:.3f} / {r['cpu_seconds_per_frame']:.3f} | {traj} |"
+            f"{r['seconds_per_frame']:.3f} / {r['cpu_seconds_per_frame']:.3f} | {' | '.join(cols)} |"
         )
     print()
     for key, v in summary.items():
