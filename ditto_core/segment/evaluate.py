@@ -263,9 +263,11 @@ def _traj_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         rs = [r[f"traj_{proto}"] for r in rows if f"traj_{proto}" in r]
         if not rs:
             continue
-        for key in ("point_m", "rotation_rad", "step_m"):
+        for key, unit in (("point_m", "mm"), ("rotation_rad", "mrad"), ("step_m", "mm")):
             for name in ("gt", "ours"):
-                out[f"traj_{proto}_{key}_{name}_masks"] = float(np.mean([t[name][key] for t in rs]))
+                out[f"traj_{proto}_{key.split('_')[0]}_{unit}_{name}_masks"] = 1000 * float(
+                    np.mean([t[name][key] for t in rs])
+                )
         ok = sum(loses_at_most(t["gt"]["point_m"], t["ours"]["point_m"]) for t in rs)
         out[f"traj_{proto}_ours_within_20pct"] = f"{ok}/{len(rs)}"
     return out
