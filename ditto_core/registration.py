@@ -28,19 +28,14 @@ whether the result is convincing; nothing is returned silently as a guess.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
-from ditto_core.camera import Intrinsics, lift_depth
 from ditto_core.registration_scoring import (
     _distinct,
-    _hs_hist,
     _Model,
-    _model,
     _normals,
     _photo_refine,
     _rz,
@@ -49,10 +44,19 @@ from ditto_core.registration_scoring import (
     _Scored,
     _to_plane,
 )
+from ditto_core.registration_views import TableView, prepare_demo_view, prepare_view, view_model
 from ditto_core.rigid import RigidFit, transform_points
-from ditto_core.segment.tabletop import Plane, Segment, TabletopConfig, fit_table_plane, segment_tabletop
+from ditto_core.segment.tabletop import TabletopConfig
 
-__all__ = ["RegistrationConfig", "TableView", "Registration", "prepare_view", "register_on_table", "score_transform"]
+__all__ = [
+    "RegistrationConfig",
+    "TableView",
+    "Registration",
+    "prepare_view",
+    "prepare_demo_view",
+    "register_on_table",
+    "score_transform",
+]
 
 
 @dataclass(frozen=True)
@@ -101,38 +105,6 @@ class RegistrationConfig:
 
 
 @dataclass(frozen=True)
-class TableView:
-    """One RGB-D image prepared for registration.
-
-    Attributes:
-        rgb: (H, W, 3) uint8; depth: (H, W) float32 metres (NaN invalid); K: intrinsics.
-        plane: the table plane (camera frame); E: (3, 3) plane frame axes as columns (e1, e2, normal) and
-            origin (3,) the foot of the camera centre on the plane: ``q = E^T (p - origin)``.
-        gray, highpass: (H, W) float32 grey levels and their difference of Gaussians (illumination-robust).
-        segments: the segments standing on the table (live view only; empty for a demo view).
-        lookup: (H * W, 3) float32 rows (depth, grey, high-pass) per pixel ``v * W + u`` (one gather per query).
-    """
-
-    rgb: np.ndarray
-    depth: np.ndarray
-    K: Intrinsics
-    plane: Plane
-    E: np.ndarray
-    origin: np.ndarray
-    gray: np.ndarray
-    highpass: np.ndarray
-    segments: list[Segment]
-    lookup: np.ndarray
-
-    @functools.cached_property
-    def cloud(self) -> tuple[np.ndarray, np.ndarray]:
-        """(M, 3) camera-frame and (M, 3) plane-frame points of every valid-depth pixel, computed once per view
-        (the object and the secondary object are registered against the same live view)."""
-        pts, _ = lift_depth(self.depth, self.K)
-        return pts, _to_plane(self, pts)
-
-
-@dataclass(frozen=True)
 class Registration:
     """Result of :func:`register_on_table`.
 
@@ -178,45 +150,6 @@ class Registration:
         return RigidFit(T_b_a=self.T_b_a, inliers=self.inliers, rmse=self.rmse)
 
 
-def _plane_frame(plane: Plane) -> tuple[np.ndarray, np.ndarray]:
-    """Axes (columns e1, e2, n) with e1 along the camera x axis projected onto the plane, and the origin."""
-    n = plane.normal / np.linalg.norm(plane.normal)
-    x = np.array([1.0, 0.0, 0.0]) - n[0] * n
-    if np.linalg.norm(x) < 1e-6:
-        x = np.array([0.0, 1.0, 0.0]) - n[1] * n
-    e1 = x / np.linalg.norm(x)
-    e2 = np.cross(n, e1)
-    return np.stack([e1, e2, n], axis=1), -plane.offset * n
-
-
-def _highpass(gray: np.ndarray) -> np.ndarray:
-    return cv2.GaussianBlur(gray, (0, 0), 1.0) - cv2.GaussianBlur(gray, (0, 0), 4.0)
-
-
-def prepare_view(
-    rgb: np.ndarray, depth: np.ndarray, K: Intrinsics, *, segments: bool, config: RegistrationConfig | None = None
-) -> TableView:
-    """Fit the table plane (and, with ``segments``, the segments standing on it) of one RGB-D image.
-
-    Raises:
-        SegmentationFailed: no table plane (too little valid depth).
-    """
-    cfg = config or RegistrationConfig()
-    d = np.asarray(depth, dtype=np.float32)
-    if d.ndim == 3:
-        d = d[..., 0]
-    if segments:
-        top = segment_tabletop(d, K, cfg.tabletop)
-        plane, segs = top.plane, top.segments
-    else:
-        plane, segs = fit_table_plane(d, K, cfg.tabletop), []
-    E, origin = _plane_frame(plane)
-    gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-    hp = _highpass(gray)
-    lookup = np.stack([d, gray, hp], axis=-1).reshape(-1, 3).astype(np.float32)
-    return TableView(np.asarray(rgb), d, K, plane, E, origin, gray, hp, segs, lookup)
-
-
 def _yaw_shift(view_a: TableView, view_b: TableView, T: np.ndarray) -> tuple[float, np.ndarray]:
     """A camera-a -> camera-b transform projected onto the tabletop prior: (yaw, in-plane shift (2,))."""
     # plane-frame transform: q_b = E_b^T (T (E_a s + o_a) - o_b)
@@ -234,6 +167,22 @@ def _camera_transform(view_a: TableView, view_b: TableView, yaw: float, shift: n
     B = np.eye(4)
     B[:3, :3], B[:3, 3] = view_b.E, view_b.origin
     return B @ M @ A
+
+
+def _nearest_facing(
+    tree: object, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray, facing: np.ndarray, dmax: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(H, N) distance and index of the nearest target within ``dmax`` of every facing point (one KD-tree query
+    for all hypotheses); a point that does not face the camera, or has no target that near, gets inf and 0."""
+    sel = np.flatnonzero(facing.ravel())
+    d = np.full(qx.size, np.inf)
+    idx = np.zeros(qx.size, dtype=np.intp)
+    if sel.size:
+        q = np.stack([qx.ravel()[sel], qy.ravel()[sel], qz.ravel()[sel]], axis=-1)
+        ds, ids = tree.query(q, k=1, distance_upper_bound=dmax)  # type: ignore[attr-defined]
+        hit = np.isfinite(ds)
+        d[sel[hit]], idx[sel[hit]] = ds[hit], ids[hit]
+    return d.reshape(qx.shape), idx.reshape(qx.shape)
 
 
 def _icp(
@@ -259,11 +208,10 @@ def _icp(
         qx = co * sx - si * sy + shift[:, :1]
         qy = si * sx + co * sy + shift[:, 1:]
         qz = np.broadcast_to(sz, qx.shape)
-        q = np.stack([qx, qy, qz], axis=-1).reshape(-1, 3)
-        d, idx = tree.query(q, k=1, distance_upper_bound=dmax)  # type: ignore[attr-defined]
         facing = (co * mx - si * my) * (eye[0] - qx) + (si * mx + co * my) * (eye[1] - qy) + mz * (eye[2] - qz) > 0
-        ok = np.isfinite(d).reshape(qx.shape) & facing
-        idx = np.where(np.isfinite(d), idx, 0).reshape(qx.shape)
+        # only the facing points are looked up: the others take no part (zero weight), whatever their neighbour
+        d, idx = _nearest_facing(tree, qx, qy, qz, facing, dmax)
+        ok = np.isfinite(d) & facing
         tn, tp = tgt_n[idx], tgt[idx]  # (H, N, 3)
         nx, ny, nz = tn[..., 0], tn[..., 1], tn[..., 2]
         ex, ey, ez = qx - tp[..., 0], qy - tp[..., 1], qz - tp[..., 2]
@@ -308,18 +256,11 @@ def _icp(
 def _candidates(model: _Model, live: TableView, cfg: RegistrationConfig) -> list[np.ndarray]:
     """Plane-frame (x, y) centres of the live segments most like the demo object, best first."""
     ranked: list[tuple[float, np.ndarray]] = []
-    for s in live.segments:
-        pts, _ = lift_depth(live.depth, live.K, s.mask)
-        if pts.shape[0] < 20:
-            continue
-        q = _to_plane(live, pts)
-        centre = np.median(q[:, :2], axis=0)
-        height = float(np.percentile(q[:, 2], 98))
-        radius = float(np.percentile(np.linalg.norm(q[:, :2] - centre, axis=1), 95))
-        appearance = float(np.sum(np.sqrt(model.hist * _hs_hist(live.rgb, s.mask))))  # Bhattacharyya coefficient
-        size = np.exp(-abs(np.log(max(height, 0.005) / max(model.height, 0.005))))
-        size *= np.exp(-abs(np.log(max(radius, 0.005) / max(model.radius, 0.005))))
-        ranked.append((appearance + 0.5 * size, centre))
+    for s in live.segment_shapes:  # computed once per live view
+        appearance = float(np.sum(np.sqrt(model.hist * s.hist)))  # Bhattacharyya coefficient
+        size = np.exp(-abs(np.log(max(s.height, 0.005) / max(model.height, 0.005))))
+        size *= np.exp(-abs(np.log(max(s.radius, 0.005) / max(model.radius, 0.005))))
+        ranked.append((appearance + 0.5 * size, s.centre))
     ranked.sort(key=lambda x: -x[0])
     return [c for _, c in ranked[: cfg.max_candidates]]
 
@@ -352,7 +293,7 @@ def register_on_table(
     t0 = time.perf_counter()
     cfg = config or RegistrationConfig()
     rng = np.random.default_rng(cfg.seed)
-    model = _model(demo, mask, cfg, rng)
+    model = view_model(demo, mask, cfg, rng)
     if model is None:
         return None
     # live points standing on the table, plane frame
@@ -466,7 +407,7 @@ def score_transform(
 
     t0 = time.perf_counter()
     cfg = config or RegistrationConfig()
-    model = _model(demo, mask, cfg, np.random.default_rng(cfg.seed))
+    model = view_model(demo, mask, cfg, np.random.default_rng(cfg.seed))
     if model is None:
         return None
     T = np.asarray(T, dtype=np.float64)

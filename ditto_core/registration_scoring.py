@@ -18,7 +18,8 @@ from ditto_core.camera import lift_depth, project_points
 from ditto_core.rigid import rotation_angle, transform_points
 
 if TYPE_CHECKING:
-    from ditto_core.registration import RegistrationConfig, TableView
+    from ditto_core.registration import RegistrationConfig
+    from ditto_core.registration_views import TableView
 
 __all__: list[str] = []  # internal to ditto_core.registration
 
@@ -28,7 +29,11 @@ def _to_plane(view: TableView, p: np.ndarray) -> np.ndarray:
 
 
 def _hs_hist(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+    return _hs_hist_hsv(cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV), mask)
+
+
+def _hs_hist_hsv(hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(144,) normalised hue/saturation histogram (18 x 8 bins) of the (H, W, 3) uint8 HSV image inside mask."""
     h = cv2.calcHist([hsv], [0, 1], mask.astype(np.uint8), [18, 8], [0, 180, 0, 256]).ravel()
     return h / max(float(h.sum()), 1e-9)
 
@@ -188,8 +193,7 @@ def _score_batch(
     pairs: tuple[np.ndarray, np.ndarray] | None, cfg: RegistrationConfig,
 ) -> list[_Scored]:  # fmt: skip
     """:func:`_score` of H hypotheses ``Ts`` (H, 4, 4) at once: the projections as (H, N) arrays, the coverage
-    from one KD-tree over every hypothesis' moved points (a 4th coordinate, 10 m per hypothesis, keeps the
-    hypotheses apart: a neighbour within 1 cm is always of the same hypothesis)."""
+    from a KD-tree of each hypothesis' moved points (as :func:`_score`)."""
     from scipy.spatial import cKDTree
 
     H = Ts.shape[0]
@@ -221,11 +225,11 @@ def _score_batch(
     photo = np.where(cons.sum(1) >= 8, photo, 0.0)
     coverage = np.zeros(H)
     if target.shape[0]:
-        lift = 10.0 * np.arange(H, dtype=np.float64)
-        pts4 = np.concatenate([p.reshape(-1, 3), np.repeat(lift, p.shape[1])[:, None]], axis=1)
-        q4 = np.concatenate([np.tile(target, (H, 1)), np.repeat(lift, target.shape[0])[:, None]], axis=1)
-        d, _ = cKDTree(pts4).query(q4, k=1, distance_upper_bound=0.01)
-        coverage = np.isfinite(d).reshape(H, target.shape[0]).mean(1)
+        # one small KD-tree per hypothesis (N points) is faster than one over all H N points with a 4th
+        # coordinate per hypothesis (the same distances: that coordinate's difference is 0 within a hypothesis)
+        for i in range(H):
+            d, _ = cKDTree(p[i]).query(target, k=1, distance_upper_bound=0.01)
+            coverage[i] = np.isfinite(d).mean()
     feats = np.zeros(H, dtype=np.int64)
     if pairs is not None and pairs[0].shape[0]:
         moved = np.einsum("hij,nj->hni", R, pairs[0]) + t[:, None]

@@ -28,6 +28,7 @@ from ditto_core.registration import (
     Registration,
     RegistrationConfig,
     TableView,
+    prepare_demo_view,
     prepare_view,
     register_on_table,
     score_transform,
@@ -313,8 +314,9 @@ def warp_trajectory(
 
             t0 = time.perf_counter()
             try:
-                views["demo"] = prepare_view(
-                    demo.rgb(start), demo.depth(start), demo.intrinsics, segments=False, config=cfg.registration_config
+                # the demo side is the same for every live view: prepared once per demo (content-keyed)
+                views["demo"] = prepare_demo_view(
+                    demo.rgb(start), demo.depth(start), demo.intrinsics, config=cfg.registration_config
                 )
                 views["live"] = prepare_view(
                     live.rgb(live_frame), live.depth(live_frame), live.intrinsics, segments=True,

@@ -174,7 +174,8 @@ class XFeatMatcher:
             for angle in rotation_order(cfg.num_rotations):
                 view, to_a = rotated_crop(image_a, mask, angle, cfg.crop_margin)
                 # A larger budget first, since only the keypoints on the object count.
-                kp, desc = _features(xf, view, 4 * cfg.top_k, cfg.detection_threshold)
+                # the demo crop is the same for every live view: its features are remembered (content-keyed)
+                kp, desc = _features_cached(xf, view, 4 * cfg.top_k, cfg.detection_threshold, cache=_A_CACHE, kept=16)
                 kp_a = kp @ to_a[:, :2].T + to_a[:, 2] if len(kp) else kp
                 keep = np.flatnonzero(in_mask(kp_a, mask))[: cfg.top_k]  # _features sorts by score
                 if len(keep) == 0:
@@ -293,12 +294,19 @@ def similarity_inliers(c: Correspondences, threshold_px: float = 8.0) -> int:
     return 0 if inliers is None else int(inliers.sum())
 
 
-_B_CACHE: OrderedDict[tuple[bytes, tuple[int, ...], int, float, int], tuple[np.ndarray, Any]] = OrderedDict()
+_FeatureCache = OrderedDict[tuple[bytes, tuple[int, ...], int, float, int], tuple[np.ndarray, Any]]
+_B_CACHE: _FeatureCache = OrderedDict()  # image b (the live image): the object and the secondary object of one warp
+_A_CACHE: _FeatureCache = OrderedDict()  # image a's crops (the demonstration's object crops at each rotation)
 
 
-def _features_cached(xf: Any, image: np.ndarray, top_k: int, threshold: float) -> tuple[np.ndarray, Any]:
-    """:func:`_features` of image b, remembered for the last few images: warping matches the object and the
-    secondary object against the same live image, so its features are computed once (key: a content hash)."""
+def _features_cached(
+    xf: Any, image: np.ndarray, top_k: int, threshold: float, *, cache: _FeatureCache | None = None, kept: int = 4
+) -> tuple[np.ndarray, Any]:
+    """:func:`_features` of an image, remembered for the last ``kept`` images of ``cache`` (default: image b's):
+    warping matches the object and the secondary object against the same live image, so its features are
+    computed once; a demonstration's object crops are the same for every live view (key: a content hash)."""
+    if cache is None:
+        cache = _B_CACHE
     key = (
         hashlib.blake2b(np.ascontiguousarray(image).data, digest_size=16).digest(),
         image.shape,
@@ -306,13 +314,13 @@ def _features_cached(xf: Any, image: np.ndarray, top_k: int, threshold: float) -
         threshold,
         id(xf),
     )
-    if key in _B_CACHE:
-        _B_CACHE.move_to_end(key)
-        return _B_CACHE[key]
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
     value = _features(xf, image, top_k, threshold)
-    _B_CACHE[key] = value
-    while len(_B_CACHE) > 4:
-        _B_CACHE.popitem(last=False)
+    cache[key] = value
+    while len(cache) > kept:
+        cache.popitem(last=False)
     return value
 
 
