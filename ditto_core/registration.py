@@ -197,8 +197,10 @@ def _icp(
     (the demo saw sides the live camera may not). Every quantity is an (H, N) array (no per-hypothesis Python
     loop); one KD-tree query per iteration for all hypotheses."""
     yaw, shift = yaw.astype(np.float64).copy(), shift.astype(np.float64).copy()
-    sx, sy, sz = src[:, 0][None], src[:, 1][None], src[:, 2][None]
-    mx, my, mz = src_n[:, 0][None], src_n[:, 1][None], src_n[:, 2][None]
+    # contiguous coordinate rows (1, N): the same values, faster broadcasting than strided columns
+    sx, sy, sz = (np.ascontiguousarray(c)[None] for c in src.T)
+    mx, my, mz = (np.ascontiguousarray(c)[None] for c in src_n.T)
+    tgtT, tgt_nT = np.ascontiguousarray(tgt.T), np.ascontiguousarray(tgt_n.T)  # (3, M): one row per coordinate
     dists = distances or cfg.icp_distances
     n_it = iterations or cfg.icp_iterations
     per = max(1, n_it // len(dists))
@@ -212,9 +214,9 @@ def _icp(
         # only the facing points are looked up: the others take no part (zero weight), whatever their neighbour
         d, idx = _nearest_facing(tree, qx, qy, qz, facing, dmax)
         ok = np.isfinite(d) & facing
-        tn, tp = tgt_n[idx], tgt[idx]  # (H, N, 3)
-        nx, ny, nz = tn[..., 0], tn[..., 1], tn[..., 2]
-        ex, ey, ez = qx - tp[..., 0], qy - tp[..., 1], qz - tp[..., 2]
+        nx, ny, nz = (c[idx] for c in tgt_nT)  # (H, N) each
+        tx, ty, tz = (c[idx] for c in tgtT)
+        ex, ey, ez = qx - tx, qy - ty, qz - tz
         okf = ok.astype(np.float64)
         cnt = np.maximum(okf.sum(1), 1.0)
         cx, cy = (qx * okf).sum(1) / cnt, (qy * okf).sum(1) / cnt

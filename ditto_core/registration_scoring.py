@@ -297,18 +297,18 @@ def _photo_refine(
     M = np.einsum("ij,bjk->bik", E, _rz(ys))  # (B, 3, 3)
     t = shifts @ E[:, :2].T + o  # (B, 3)
     P = model.plane.astype(np.float32)
+    PT = np.ascontiguousarray(P.T)  # (3, N): contiguous coordinate rows (the same values, faster broadcasting)
     Mf, tf = M.astype(np.float32), t.astype(np.float32)
     # camera coordinates (B, N) by broadcasting (a BLAS product of these shapes is slow with several threads)
     px, py, pz = (
-        Mf[:, i, 0:1] * P[None, :, 0]
-        + Mf[:, i, 1:2] * P[None, :, 1]
-        + (Mf[:, i, 2:3] * P[None, :, 2] + tf[:, i : i + 1])
+        Mf[:, i, 0:1] * PT[None, 0] + Mf[:, i, 1:2] * PT[None, 1] + (Mf[:, i, 2:3] * PT[None, 2] + tf[:, i : i + 1])
         for i in range(3)
     )
     # facing the live camera: n_cam . (-p) = -(N . P + N . M^T t) (rotations keep dot products)
     Nrm = model.plane_normals.astype(np.float32)
+    NT = np.ascontiguousarray(Nrm.T)
     Mt = np.einsum("bji,bj->bi", Mf, tf)
-    facing = (Nrm * P).sum(1)[None] + sum(Mt[:, i : i + 1] * Nrm[None, :, i] for i in range(3))
+    facing = (Nrm * P).sum(1)[None] + sum(Mt[:, i : i + 1] * NT[None, i] for i in range(3))
     facing = -facing
     K = live.K
     h, w = live.depth.shape
@@ -318,8 +318,8 @@ def _photo_refine(
         v = np.float32(K.fy) * py * inv + np.float32(K.cy)
         inside = (pz > 0) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
     flat = np.where(inside, np.rint(v).astype(np.int64) * w + np.rint(u).astype(np.int64), 0)
-    look = live.lookup[flat]  # (B, N, 3): depth, grey, high-pass
-    z = look[..., 0]
+    dep, gray, hp = live.lookup_planes  # (H W,) each: contiguous gathers and (B, N) results
+    z = dep[flat]
     front = inside & np.isfinite(z) & (facing > 0)
     tol = np.float32(cfg.consistency) + np.float32(cfg.consistency_z2) * pz * pz
     with np.errstate(invalid="ignore"):
@@ -328,7 +328,7 @@ def _photo_refine(
         viol = front & (dz < -tol)
     nf = np.maximum(front.sum(1), 1)
     m = cons.astype(np.float32)
-    photo = 0.5 * (_masked_ncc(model.gray, look[..., 1], m) + _masked_ncc(model.highpass, look[..., 2], m))
+    photo = 0.5 * (_masked_ncc(model.gray, gray[flat], m) + _masked_ncc(model.highpass, hp[flat], m))
     obj = cons.sum(1) / nf - cfg.violation_weight * viol.sum(1) / nf + cfg.photometric_weight * photo
     i = int(np.argmax(obj))
     return float(ys[i]), shifts[i]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import threading
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -76,6 +77,12 @@ class TableView:
         (the object and the secondary object are registered against the same live view)."""
         pts, _ = lift_depth(self.depth, self.K)
         return pts, _to_plane(self, pts)
+
+    @functools.cached_property
+    def lookup_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``lookup``'s three columns as contiguous (H * W,) float32 arrays (depth, grey, high-pass)."""
+        planes = np.ascontiguousarray(self.lookup.T)
+        return planes[0], planes[1], planes[2]
 
     @functools.cached_property
     def hsv(self) -> np.ndarray:
@@ -151,6 +158,7 @@ def _digest(*arrays: np.ndarray) -> bytes:
 
 _DEMO_VIEWS: OrderedDict[tuple[Any, ...], TableView] = OrderedDict()
 _DEMO_VIEWS_KEPT = 4
+_DEMO_VIEWS_LOCK = threading.Lock()
 
 
 def prepare_demo_view(
@@ -164,20 +172,23 @@ def prepare_demo_view(
 
         config = RegistrationConfig()
     key = (_digest(np.asarray(rgb), np.asarray(depth)), tuple(sorted(K.to_dict().items())), config)
-    view = _DEMO_VIEWS.get(key)
-    if view is not None:
-        _DEMO_VIEWS.move_to_end(key)
-        return view
+    with _DEMO_VIEWS_LOCK:
+        view = _DEMO_VIEWS.get(key)
+        if view is not None:
+            _DEMO_VIEWS.move_to_end(key)
+            return view
     view = prepare_view(rgb, depth, K, segments=False, config=config)
-    _DEMO_VIEWS[key] = view
-    while len(_DEMO_VIEWS) > _DEMO_VIEWS_KEPT:
-        _DEMO_VIEWS.popitem(last=False)
+    with _DEMO_VIEWS_LOCK:
+        view = _DEMO_VIEWS.setdefault(key, view)  # a concurrent call may have prepared it first
+        while len(_DEMO_VIEWS) > _DEMO_VIEWS_KEPT:
+            _DEMO_VIEWS.popitem(last=False)
     return view
 
 
 def clear_demo_views() -> None:
     """Forget the remembered demo views (and with them their object models)."""
-    _DEMO_VIEWS.clear()
+    with _DEMO_VIEWS_LOCK:
+        _DEMO_VIEWS.clear()
 
 
 def view_model(view: TableView, mask: np.ndarray, cfg: RegistrationConfig, rng: np.random.Generator) -> _Model | None:

@@ -100,3 +100,12 @@ def test_segment_shapes_equal_the_per_segment_computation(seq: SyntheticSequence
         np.testing.assert_array_equal(g.hist, h)
         np.testing.assert_array_equal(g.centre, c)
         assert g.height == height and g.radius == radius
+
+
+def test_lookup_planes_are_the_lookup_columns(seq: SyntheticSequence) -> None:
+    rec = seq.recording
+    v = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
+    planes = v.lookup_planes
+    assert all(p.flags.c_contiguous and p.dtype == np.float32 for p in planes) and v.lookup_planes is planes
+    for i in range(3):
+        np.testing.assert_array_equal(planes[i], v.lookup[:, i])
