@@ -4,7 +4,6 @@ ICP's facing-only nearest-neighbour lookup: each equals the computation it repla
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from scipy.spatial import cKDTree
 
 from ditto_core.camera import lift_depth
@@ -12,12 +11,9 @@ from ditto_core.recording import MaskKind
 from ditto_core.registration import RegistrationConfig, _nearest_facing, prepare_demo_view, prepare_view
 from ditto_core.registration_scoring import _hs_hist, _model, _to_plane
 from ditto_core.registration_views import clear_demo_views, view_model
-from ditto_core.synthetic import SyntheticConfig, SyntheticSequence, make_live_scene, make_sequence
+from ditto_core.synthetic import LiveScene, SyntheticSequence
 
-
-@pytest.fixture(scope="module")
-def seq() -> SyntheticSequence:
-    return make_sequence(SyntheticConfig(seed=0))
+from .synth import first_view
 
 
 def test_nearest_facing_equals_the_full_query_masked() -> None:
@@ -63,7 +59,7 @@ def test_demo_view_is_prepared_once_per_demo_content(seq: SyntheticSequence) -> 
 def test_view_model_is_built_once_and_keeps_the_generator_stream(seq: SyntheticSequence) -> None:
     """A remembered model is the model a fresh build gives, and the generator continues as after a build."""
     rec = seq.recording
-    v = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
+    v = first_view(rec, segments=False)
     mask = rec.require_mask(MaskKind.OBJECT, 0)
     cfg = RegistrationConfig()
     fresh_rng = np.random.default_rng(cfg.seed)
@@ -82,9 +78,8 @@ def test_view_model_is_built_once_and_keeps_the_generator_stream(seq: SyntheticS
     assert view_model(v, sec, cfg, np.random.default_rng(cfg.seed)) is not m1
 
 
-def test_segment_shapes_equal_the_per_segment_computation(seq: SyntheticSequence) -> None:
-    live = make_live_scene(seq, object_shift=(0.05, -0.04), object_yaw=0.7).recording
-    lv = prepare_view(live.rgb(0), live.depth(0), live.intrinsics, segments=True)
+def test_segment_shapes_equal_the_per_segment_computation(live_turned: LiveScene) -> None:
+    lv = first_view(live_turned.recording, segments=True)
     want = []
     for s in lv.segments:
         pts, _ = lift_depth(lv.depth, lv.K, s.mask)
@@ -104,7 +99,7 @@ def test_segment_shapes_equal_the_per_segment_computation(seq: SyntheticSequence
 
 def test_lookup_planes_are_the_lookup_columns(seq: SyntheticSequence) -> None:
     rec = seq.recording
-    v = prepare_view(rec.rgb(0), rec.depth(0), rec.intrinsics, segments=False)
+    v = first_view(rec, segments=False)
     planes = v.lookup_planes
     assert all(p.flags.c_contiguous and p.dtype == np.float32 for p in planes) and v.lookup_planes is planes
     for i in range(3):
