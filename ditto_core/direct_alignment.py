@@ -149,6 +149,9 @@ def refine_motion_direct(
     geometric_weight: float = 1.0,
     max_pixels: int | None = 2000,
     seed: int = 0,
+    support_a: np.ndarray | None = None,
+    support_b: np.ndarray | None = None,
+    support_weight: float = 1.0,
 ) -> DirectRefinement:
     """Refine the object motion ``T_b_a`` (a -> b, camera frames, one camera ``K``) on the images themselves.
 
@@ -164,6 +167,11 @@ def refine_motion_direct(
         geometric_weight: weight of the point-to-plane term relative to the photometric one (both are
             normalised by their robust scales); 0 = photometric only.
         max_pixels: at most this many object pixels (seeded subset); None = all.
+        support_a, support_b: (H, W) bool masks of a region that moves rigidly with the object (the hand holding
+            it), or None: their pixels (eroded, outside ``mask_a``, at most ``max_pixels`` more) join both terms
+            with their residual weights scaled by ``support_weight``, and count only where they project inside
+            ``support_b`` (the object's pixels: inside ``mask_b``). A small weight lets the support decide only
+            what the object's own pixels leave unobserved (the turn of a plain ring about its axis).
 
     Returns:
         :class:`DirectRefinement`; ``T_b_a`` is the input unchanged when fewer than 6 pixels can be used.
@@ -175,16 +183,33 @@ def refine_motion_direct(
     M = np.asarray(T_b_a, dtype=np.float64).copy()
     if ma.sum() < 6 or mb.sum() < 6:
         return DirectRefinement(M, int(ma.sum()), 0, 0, 1.0, 0.0)
+    rng = np.random.default_rng(seed)
     va, ua = np.nonzero(ma)
     if max_pixels is not None and len(va) > max_pixels:
-        keep = np.sort(np.random.default_rng(seed).choice(len(va), size=max_pixels, replace=False))
+        keep = np.sort(rng.choice(len(va), size=max_pixels, replace=False))
         va, ua = va[keep], ua[keep]
+    n_obj = len(va)
+    sa, sb = ma, np.zeros_like(mb)
+    if support_a is not None and support_b is not None and support_weight > 0:
+        sa = (cv2.erode(support_a.astype(np.uint8), ker) > 0 if erode > 0 else support_a.astype(bool)) & ~ma
+        sa &= valid_depth(depth_a)
+        sb = (cv2.erode(support_b.astype(np.uint8), ker) > 0 if erode > 0 else support_b.astype(bool)) & ~mb
+        vs, us = np.nonzero(sa)
+        if max_pixels is not None and len(vs) > max_pixels:
+            keep = np.sort(rng.choice(len(vs), size=max_pixels, replace=False))
+            vs, us = vs[keep], us[keep]
+        va, ua = np.concatenate([va, vs]), np.concatenate([ua, us])
+    pix_w = np.ones(len(va))
+    pix_w[n_obj:] = support_weight
     X = lift_pixels(np.stack([ua, va], axis=1), depth_a[va, ua], K)
     # work on crops: b's around its mask (the projections must land inside it anyway), a's around its mask
     pad = int(np.ceil(3 * max(sigmas))) + 2
-    ax0, ay0, ax1, ay1 = _box(ma, pad)
-    bx0, by0, bx1, by1 = _box(mb, pad)
+    with_support = n_obj < len(va)
+    ax0, ay0, ax1, ay1 = _box(ma | sa if with_support else ma, pad)
+    bx0, by0, bx1, by1 = _box(mb | sb if with_support else mb, pad)
+    # where each pixel's projection must land: b's object mask (object pixels) or b's support mask (support)
     mb_c = mb[by0:by1, bx0:bx1].astype(np.float32)
+    sb_c = sb[by0:by1, bx0:bx1].astype(np.float32)
     hb, wb = mb_c.shape
     P, Nrm = _organised_cloud(depth_b[by0:by1, bx0:bx1], K, bx0, by0) if geometric_weight > 0 else (None, None)
     fx, fy, cx, cy = K.fx, K.fy, K.cx - bx0, K.cy - by0  # principal point in b's crop
@@ -208,16 +233,18 @@ def refine_motion_direct(
             v = fy * Y[:, 1] / z + cy
             ok = (z > 0) & (u > 1) & (u < wb - 2) & (v > 1) & (v < hb - 2)
             Fs = _sample(F, u, v)
+            if with_support:  # support pixels must land inside b's support mask instead
+                Fs[n_obj:, 3] = _sample(sb_c, u[n_obj:], v[n_obj:])
             ok &= Fs[:, 3] > 0.99
             used = int(ok.sum())
             if used < 6:
                 break
-            u, v, Y, z, Iao, Fs = u[ok], v[ok], Y[ok], z[ok], Ia[ok], Fs[ok]
+            u, v, Y, z, Iao, Fs, pw = u[ok], v[ok], Y[ok], z[ok], Ia[ok], Fs[ok], pix_w[ok]
             r = Fs[:, 0].astype(np.float64) - (gain * Iao + bias)
             Gx, Gy = Fs[:, 1], Fs[:, 2]
             Jp = np.stack([Gx * fx / z, Gy * fy / z, -(Gx * fx * Y[:, 0] + Gy * fy * Y[:, 1]) / z**2], axis=1)
             J = np.concatenate([_cross(Y, Jp), Jp, -Iao[:, None], -np.ones((used, 1))], axis=1)
-            w = _huber_weights(r)
+            w = _huber_weights(r) * pw
             Jw = J * w[:, None]
             H = Jw.T @ J
             g = Jw.T @ r
@@ -229,7 +256,7 @@ def refine_motion_direct(
                     Yg, Ng = Y[og], Nb[og]
                     rg = np.einsum("ij,ij->i", Ng, Yg - Pb[og])
                     Jg = np.concatenate([_cross(Yg, Ng), Ng], axis=1)
-                    wg = _huber_weights(rg) * geometric_weight
+                    wg = _huber_weights(rg) * geometric_weight * pw[og]
                     Jgw = Jg * wg[:, None]
                     H[:6, :6] += Jgw.T @ Jg
                     g[:6] += Jgw.T @ rg

@@ -81,6 +81,13 @@ class ExtractConfig:
     # A rejected refinement of the object alone is retried on the object and the hand holding it (its shape
     # fixes what the object's does not: the thin roll's spin about its own axis), with the same acceptance tests.
     refine_hand_fallback: bool = True
+    # When both frames have a hand mask, the object's refinement also uses the hand's pixels (at most as many as
+    # the object's), each residual weighted by this factor (0 = the object alone): the grasping hand moves with
+    # the object, and with a small weight it fixes only what the object's own pixels leave nearly unobserved.
+    # Measured (flow estimate -> refined, rad): hanoi_ring demo 4 frames 44 -> 47 0.017 (object alone, also
+    # from the true motion) -> 0.0011, paperroll demo 1 32 -> 34 0.017 -> 0.0012, pour_cup demo 0 36 -> 39
+    # 0.0017 -> 0.0029 (weight 1, the hand as part of the object: 0.022; the mug is not fixed in the hand).
+    refine_hand_support: float = 0.1
     # Accept a refinement only if a residual it did not optimise does not get worse: the correlation of a's
     # interior pixels (>= 5 px inside the masks, the refinement's own sample left out) with b at their
     # projections (direct_alignment.photometric_agreement). The thin paper roll turning upright under the hand:
@@ -123,6 +130,8 @@ class ExtractConfig:
             )
         if self.refine_min_pixels < 0 or not (self.refine_max_rotation > 0 and self.refine_max_translation > 0):
             raise InvalidConfig("refine_min_pixels must be >= 0 and refine_max_rotation/translation > 0")
+        if not self.refine_hand_support >= 0:
+            raise InvalidConfig(f"refine_hand_support must be >= 0, got {self.refine_hand_support!r}")
         if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
             raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
 

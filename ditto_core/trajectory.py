@@ -247,9 +247,14 @@ def extract_trajectory(
         hand = cfg.refine_with_hand and can_add_hand(fa, fb)
         ga, gb = _gray(ra), _gray(rb)
 
-        def attempt(ma: np.ndarray, mb: np.ndarray, check: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+        def attempt(
+            ma: np.ndarray, mb: np.ndarray, check: tuple[np.ndarray, np.ndarray], support: dict[str, Any] | None = None
+        ) -> np.ndarray | None:
+            """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
             t = time.perf_counter()
-            ref = refine_motion_direct(ga, da, ma, gb, db, mb, K, M, seed=seed, **dict(cfg.refine_options))
+            ref = refine_motion_direct(
+                ga, da, ma, gb, db, mb, K, M, seed=seed, **(support or {}), **dict(cfg.refine_options)
+            )
             timings["refine"] += time.perf_counter() - t
             if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
                 return M
@@ -276,7 +281,13 @@ def extract_trajectory(
             hand = False
             if _core_pixels(ma) < cfg.refine_min_pixels:
                 return M
-        out = attempt(ma, mb, (ma, mb))
+        support = None
+        if hand and cfg.refine_hand_support > 0:
+            # the hand holding the object joins with a small weight: it decides what the object's own pixels leave
+            # unobserved (a plain ring's or a streaked roll's turn about its axis), hardly anything else
+            ha, hb = recording.mask(MaskKind.HAND, fa), recording.mask(MaskKind.HAND, fb)
+            support = {"support_a": ha, "support_b": hb, "support_weight": cfg.refine_hand_support}
+        out = attempt(ma, mb, (ma, mb), support)
         if out is None and hand and cfg.refine_hand_fallback:
             # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
             out = attempt(*with_hand_masks(), (ma, mb))

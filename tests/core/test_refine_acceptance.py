@@ -26,12 +26,13 @@ def _spin(phi: float) -> np.ndarray:
     return T
 
 
-def _cylinder(phi: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _cylinder(phi: float, seed: int, plain_below: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray-cast grey image, depth (1 mm noise) and mask of the cylinder turned by ``phi`` about its axis.
 
     Its texture depends on the angle about the axis (streaks along it, like the benchmark's paper roll) and its
     shading on the normal under a light fixed in the camera, so the turn leaves the depth unchanged: only the
-    texture observes it."""
+    texture observes it. With ``plain_below`` the part at camera x < plain_below is plain, unshaded grey:
+    nothing in its image or depth observes the turn."""
     vv, uu = np.mgrid[0 : K.height, 0 : K.width].astype(np.float64)
     dx, dy = (uu - K.cx) / K.fx, (vv - K.cy) / K.fy
     a = dy**2 + 1.0
@@ -45,6 +46,9 @@ def _cylinder(phi: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     n = np.stack([np.zeros_like(y), y, z - Z0]) / RADIUS
     light = np.array([0.3, -0.5, -0.81]) / np.linalg.norm([0.3, -0.5, -0.81])
     shade = 0.5 + 0.5 * np.clip(np.einsum("i,ihw->hw", light, n), 0.0, 1.0)
+    if plain_below is not None:  # matte and plain: the same grey under any turn
+        shade = np.where(t * dx < plain_below, 1.0, shade)
+        tex = np.where(t * dx < plain_below, 0.6, tex)
     gray = np.where(mask, 255.0 * tex * shade, 40.0).astype(np.float32)
     rng = np.random.default_rng(seed)
     depth = np.where(mask, z + rng.normal(0.0, 0.001, z.shape), np.nan).astype(np.float32)
@@ -180,3 +184,57 @@ def test_a_disputed_step_is_re_tracked_two_levels_deep(monkeypatch: pytest.Monke
     assert not deep.steps[0].weak
     # the chained flow estimates through the consecutive frames still give the motion (the refinement is dropped)
     assert max(_errors(seq, deep)) < 0.02
+
+
+def test_a_support_region_fixes_what_the_object_leaves_unobserved() -> None:
+    """A plain (untextured) part of the cylinder is the object, its textured end a rigidly attached support (the
+    hand holding it): the object's pixels cannot see the spin, so its refinement keeps a start that is 0.03 rad
+    off; with the support's pixels at a weight of 0.1 the refinement recovers the spin."""
+    phi, split = 0.08, 0.05
+    ga, da, full_a = _cylinder(0.0, 1, plain_below=split)
+    gb, db, full_b = _cylinder(phi, 2, plain_below=split)
+    rng = np.random.default_rng(5)  # camera noise, 2 grey levels
+    ga, gb = ga + rng.normal(0, 2, ga.shape).astype(np.float32), gb + rng.normal(0, 2, gb.shape).astype(np.float32)
+    x = (np.arange(K.width) - K.cx) / K.fx * Z0  # camera x at the cylinder's depth, per column
+    plain = (x < split - 0.01)[None, :]
+    obj_a, obj_b = full_a & plain, full_b & plain
+    sup_a, sup_b = full_a & ~plain, full_b & ~plain
+    true = _spin(phi)
+    start = _spin(0.03) @ true
+    pts, _ = lift_depth(da, K, obj_a)
+    c = pts.mean(axis=0)
+    alone = refine_motion_direct(ga, da, obj_a, gb, db, obj_b, K, start)
+    held = refine_motion_direct(ga, da, obj_a, gb, db, obj_b, K, start, support_a=sup_a, support_b=sup_b,
+                                support_weight=0.1)  # fmt: skip
+    r_alone, _ = motion_change(alone.T_b_a, true, c)
+    r_held, t_held = motion_change(held.T_b_a, true, c)
+    assert r_alone > 0.02, r_alone  # unobserved: the object alone keeps the start's error
+    assert r_held < 0.006 and t_held < 0.001, (r_held, t_held)
+    assert held.pixels > alone.pixels  # the support's pixels took part
+    # the support counts only where it lands inside b's support mask: an empty one leaves the object alone
+    none = refine_motion_direct(ga, da, obj_a, gb, db, obj_b, K, start, support_a=sup_a,
+                                support_b=np.zeros_like(sup_b), support_weight=0.1)  # fmt: skip
+    assert motion_change(none.T_b_a, alone.T_b_a, c)[0] < 1e-6
+
+
+def test_extraction_passes_the_hand_as_support(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With hand masks on both frames the object's refinement gets them as the support (weight
+    ``refine_hand_support``); 0 turns it off."""
+    seq = small_sequence(seed=3)
+    seen: list[float | None] = []
+    original = trajectory.refine_motion_direct
+
+    def spy(*args, **kw):  # type: ignore[no-untyped-def]
+        seen.append(kw.get("support_weight") if kw.get("support_a") is not None else None)
+        return original(*args, **kw)
+
+    monkeypatch.setattr(trajectory, "refine_motion_direct", spy)
+    rec = seq.recording
+    if not all(rec.mask(MaskKind.HAND, f) is not None for f in range(2, 7)):
+        pytest.skip("the synthetic sequence has no hand masks")
+    trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5))
+    # every step's first attempt (object + support); a rejected one's retry on object and hand has none
+    assert seen.count(0.1) >= 4 and set(seen) <= {0.1, None}, seen
+    seen.clear()
+    trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine_hand_support=0.0))
+    assert seen and all(w is None for w in seen), seen
