@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 from ditto_core.camera import Intrinsics, lift_pixels, project_points, valid_depth
 from ditto_core.recording import Recording
 from ditto_core.segment.config import PartConfig, SegmentConfig
+from ditto_core.segment.propagate import depth_squared
 from ditto_core.segment.track import Track, make_track, subsample
 
 __all__ = [
@@ -155,7 +156,7 @@ def refine_motion(
     sl = (slice(v0, v1 + 1), slice(u0, u1 + 1))
     d, d0 = depth[sl], depth0[sl]
     with np.errstate(invalid="ignore"):
-        changed = valid_depth(d) & ~(np.abs(d - d0) < tolerance + 0.02 * np.nan_to_num(d) ** 2)
+        changed = valid_depth(d) & ~(np.abs(d - d0) < tolerance + 0.02 * depth_squared(d))
     vs, us = np.nonzero(changed)
     if us.size < 50:
         return T_init, 0.0

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -152,10 +153,11 @@ def segment_recording(
     # articulated objects: the moving part (drawer, door) is the object, its static carcass is not
     carcass: Track | None = None
     articulated = False
-    split = split_parts(recording, obj, cfg.parts)
+    cached = _with_depth_cache(recording, video.depth_cache)
+    split = split_parts(cached, obj, cfg.parts)
     if split is not None:
-        carcass = apply_split(split, obj, recording, rng, cfg)
-        refine_poses(obj, recording, cfg.parts, rng)
+        carcass = apply_split(split, obj, cached, rng, cfg)
+        refine_poses(obj, cached, cfg.parts, rng)
         if carcass is not None:
             tracks.append(carcass)
             articulated = True
@@ -201,9 +203,11 @@ def segment_recording(
     hidden: list[int] = []
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
-        depth = depth0 if t == 0 else recording.depth(t)
+        depth = depth0 if t == 0 else video.depth_cache.get(t)
+        depth = recording.depth(t) if depth is None else depth
         hm = hand_mask(t)
-        heights = table0.heights if t == 0 else plane_heights(depth, K, plane)
+        heights = table0.heights if t == 0 else video.heights_cache.get(t)
+        heights = plane_heights(depth, K, plane) if heights is None else heights
         sec_vis = None
         if t == 0:
             om = obj.mask0 & ~hm
@@ -343,6 +347,18 @@ def segment_recording(
         object_motion=[np.asarray(T) for T in obj.poses],
     )
     return SegmentationResult(masks=masks, time_steps=ts, report=rep)
+
+
+def _with_depth_cache(recording: Recording, cache: dict[int, np.ndarray]) -> Recording:
+    """``recording`` whose depth frames come from ``cache`` (the tracking pass's) where it holds them."""
+    if not cache:
+        return recording
+
+    def load(i: int) -> np.ndarray:
+        d = cache.get(i)
+        return recording.depth(i) if d is None else d
+
+    return replace(recording, load_depth=load)
 
 
 def _ranges(frames: list[int]) -> str:

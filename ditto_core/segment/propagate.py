@@ -36,6 +36,7 @@ __all__ = [
     "ColorModel",
     "color_veto",
     "color_reclaim",
+    "depth_squared",
 ]
 
 
@@ -283,13 +284,23 @@ def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np
     return sil, zbuf
 
 
+def depth_squared(depth: np.ndarray) -> np.ndarray:
+    """(H, W) depth**2 with 0 where the depth is not finite: the depth-dependent tolerances' term.
+
+    The same values as ``np.nan_to_num(depth) ** 2`` wherever the depth is valid (finite, > 0; every caller
+    masks the rest), at a fraction of its cost (no +-inf replacement pass).
+    """
+    d = np.asarray(depth)
+    return np.square(np.where(np.isfinite(d), d, 0))
+
+
 def visible_mask(
     silhouette: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, exclude: np.ndarray | None, cfg: PropagateConfig
 ) -> np.ndarray:
     """Rendered pixels whose measured depth agrees with the rendered depth, minus ``exclude`` (the hand)."""
     vd = valid_depth(depth)
     with np.errstate(invalid="ignore"):
-        tol = cfg.depth_tolerance + 0.02 * np.nan_to_num(depth) ** 2
+        tol = cfg.depth_tolerance + 0.02 * depth_squared(depth)
         agree = vd & (np.abs(depth - zbuf) < tol)
     m = silhouette & agree
     if exclude is not None:
@@ -355,6 +366,7 @@ class ColorModel:
 
     def __init__(self) -> None:
         self.counts = np.zeros(self.BINS**3, dtype=np.float64)
+        self._cache: np.ndarray | None = None  # the normalised table of the current counts
 
     @staticmethod
     def index(rgb: np.ndarray) -> np.ndarray:
@@ -365,6 +377,7 @@ class ColorModel:
         """Accumulate the colours of ``rgb[mask]``."""
         if mask.any():
             self.counts += weight * np.bincount(self.index(rgb[mask]), minlength=self.BINS**3)
+            self._cache = None
 
     @property
     def total(self) -> float:
@@ -375,6 +388,11 @@ class ColorModel:
         return self._table()[idx]
 
     def _table(self) -> np.ndarray:
+        if self._cache is None:
+            self._cache = self._compute_table()
+        return self._cache
+
+    def _compute_table(self) -> np.ndarray:
         c = self.counts.reshape(self.BINS, self.BINS, self.BINS)
         blurred = c.copy()
         for ax in range(3):  # a 1-2-1 blur along each colour axis (lighting changes shift bins)

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 from ditto_core.camera import Intrinsics, lift_depth
 from ditto_core.recording import Recording
 from ditto_core.segment.config import SegmentConfig
-from ditto_core.segment.propagate import render_points
+from ditto_core.segment.propagate import depth_squared, render_points
 from ditto_core.segment.tabletop import Plane, plane_heights, segment_tabletop
 from ditto_core.segment.track import Track, make_track, object_mask
 
@@ -142,7 +142,7 @@ def pick_secondary(
     choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed)
     d = choice.distances
     with np.errstate(invalid="ignore"):
-        tol = cfg.propagate.depth_tolerance + 0.02 * np.nan_to_num(depth_l) ** 2
+        tol = cfg.propagate.depth_tolerance + 0.02 * depth_squared(depth_l)
         unchanged = np.abs(depth_l - depth_0) < tol  # the same surface as in the hand-free frame 0
     rejected: list[str] = []
 

@@ -28,6 +28,7 @@ from ditto_core.segment.propagate import (
     color_reclaim,
     color_veto,
     correspondences_3d,
+    depth_squared,
     grow_mask,
     render_points,
     track_step,
@@ -244,7 +245,7 @@ def nearest_distance(hand_points: np.ndarray, points: np.ndarray) -> float:
 
 def above_table(heights: np.ndarray, depth: np.ndarray, cfg: SegmentConfig) -> np.ndarray:
     with np.errstate(invalid="ignore"):
-        thr = cfg.table.min_height + cfg.table.height_noise * np.nan_to_num(depth) ** 2
+        thr = cfg.table.min_height + cfg.table.height_noise * depth_squared(depth)
         return (heights > thr) & (heights < cfg.table.max_height)
 
 
@@ -284,7 +285,7 @@ def on_surface(
     ``tolerance``: metres at 0 m depth, + 0.01 m per m^2 (sensor noise grows with depth).
     """
     with np.errstate(invalid="ignore"):
-        return sil & within & valid_depth(depth) & (np.abs(depth - zbuf) < tolerance + 0.01 * np.nan_to_num(depth) ** 2)
+        return sil & within & valid_depth(depth) & (np.abs(depth - zbuf) < tolerance + 0.01 * depth_squared(depth))
 
 
 def in_front(sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.ndarray, margin: float) -> np.ndarray:
@@ -294,7 +295,7 @@ def in_front(sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.nd
     of depth); something covers the object there (a finger).
     """
     with np.errstate(invalid="ignore"):
-        return sil & within & valid_depth(depth) & (depth < zbuf - margin - 0.01 * np.nan_to_num(depth) ** 2)
+        return sil & within & valid_depth(depth) & (depth < zbuf - margin - 0.01 * depth_squared(depth))
 
 
 def hidden_mask(
@@ -325,7 +326,7 @@ def hidden_mask(
     sil, zb = render_points(points_good @ M[:3, :3].T + M[:3, 3], K, cfg.propagate.splat_close)
     if depth is not None:
         with np.errstate(invalid="ignore"):
-            tol = cfg.propagate.depth_tolerance + 0.02 * np.nan_to_num(depth) ** 2
+            tol = cfg.propagate.depth_tolerance + 0.02 * depth_squared(depth)
             behind = valid_depth(depth) & (depth > zb + tol)
         sil = sil & ~behind
     area = float(sil.sum())
@@ -381,6 +382,9 @@ class VideoPass:
     hand_colors: ColorModel
     rgb_cache: dict[int, np.ndarray]  # frames kept for the mask pass (when they fit in memory)
     shape: tuple[int, int]
+    # with the frames: each frame's depth (H, W) and its height above the table plane (H, W) float32 metres
+    depth_cache: dict[int, np.ndarray] = field(default_factory=dict)
+    heights_cache: dict[int, np.ndarray] = field(default_factory=dict)
 
     def hand_mask(self, t: int) -> np.ndarray:
         """(H, W) bool hand mask of frame t."""
@@ -407,6 +411,8 @@ def track_video(
     hand_colors.add(rgb0, hand0.mask)
     rgb_cache: dict[int, np.ndarray] = {0: rgb0}
     cache_rgb = n * rgb0.nbytes <= 512 * 2**20  # keep frames for the second pass when they fit
+    depth_cache: dict[int, np.ndarray] = {}
+    heights_cache: dict[int, np.ndarray] = {}
     hands: list[np.ndarray] = [np.packbits(hand0.mask)]
     hand_src: list[HandSource] = [hand0.source]
     hp0 = hand_points(hand0.mask, depth0, K, rng) if hand0.present else np.zeros((0, 3))
@@ -490,7 +496,10 @@ def track_video(
         hand_src.append(hand.source)
         hp = hand_points(hand.mask, depth, K, rng) if hand.present else np.zeros((0, 3))
         hand_centre.append(centre(hp))
-        region = above_table(plane_heights(depth, K, plane), depth, cfg) & ~hand.mask
+        heights = plane_heights(depth, K, plane)
+        if cache_rgb:
+            depth_cache[t], heights_cache[t] = depth, heights
+        region = above_table(heights, depth, cfg) & ~hand.mask
         edges = depth_edges(depth, cfg.propagate.grow_edge)
         seeds = [visible_mask(sil, zb, depth, hand.mask | veto, cfg.propagate) for sil, zb, veto in rendered]
         seeds = [sd if rec is None else sd | rec for sd, rec in zip(seeds, taken, strict=True)]
@@ -509,4 +518,5 @@ def track_video(
             tr.hand_distance.append(nearest_distance(hp, cur))
         prev_rgb, prev_depth, prev_hand = rgb, depth, hand.mask
 
-    return VideoPass(hands, hand_src, hand_colors, rgb_cache, (int(depth0.shape[0]), int(depth0.shape[1])))
+    shape = (int(depth0.shape[0]), int(depth0.shape[1]))
+    return VideoPass(hands, hand_src, hand_colors, rgb_cache, shape, depth_cache, heights_cache)

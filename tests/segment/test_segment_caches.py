@@ -1,0 +1,60 @@
+"""The CPU shortcuts of the segmentation give the values of the computations they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ditto_core.recording import Recording, TimeSteps
+from ditto_core.segment.pipeline import _with_depth_cache
+from ditto_core.segment.propagate import ColorModel, depth_squared
+
+
+def test_depth_squared_is_nan_to_num_squared_on_valid_depth() -> None:
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.2, 3.0, (30, 40)).astype(np.float32)
+    d[rng.random(d.shape) < 0.2] = np.nan
+    d[0, :5] = [0.0, np.inf, -np.inf, -1.0, 0.5]
+    got = depth_squared(d)
+    ok = np.isfinite(d) & (d > 0)
+    assert got.dtype == np.float32 and (got[ok] == (np.nan_to_num(d) ** 2)[ok]).all()
+    assert (got[~np.isfinite(d)] == 0).all()
+
+
+def test_color_model_table_follows_added_colours() -> None:
+    m = ColorModel()
+    red = np.zeros((40, 40, 3), np.uint8)
+    red[..., 0] = 200
+    blue = np.zeros((40, 40, 3), np.uint8)
+    blue[..., 2] = 200
+    ones = np.ones((40, 40), bool)
+    m.add(red, ones)
+    i_red, i_blue = ColorModel.index(red[:1, :1])[0, 0], ColorModel.index(blue[:1, :1])[0, 0]
+    before = m.likelihood(np.array([i_red, i_blue]))
+    assert before[0] > 10 * before[1]
+    m.add(blue, ones, weight=3.0)  # the cached table must be recomputed
+    after = m.likelihood(np.array([i_red, i_blue]))
+    assert after[1] > 2 * after[0]
+    fresh = ColorModel()
+    fresh.counts = m.counts.copy()
+    assert np.allclose(after, fresh.likelihood(np.array([i_red, i_blue])))
+
+
+def test_depth_cache_serves_cached_frames_and_loads_the_rest() -> None:
+    loads: list[int] = []
+
+    def load_depth(i: int) -> np.ndarray:
+        loads.append(i)
+        return np.full((2, 3), float(i), np.float32)
+
+    from ditto_core.camera import Intrinsics
+
+    rec = Recording(
+        intrinsics=Intrinsics(10.0, 10.0, 1.0, 1.0, 3, 2), num_frames=3, time_steps=TimeSteps(),
+        load_rgb=lambda i: np.zeros((2, 3, 3), np.uint8), load_depth=load_depth,
+        load_mask=lambda k, i: None, source="<test>", layout="arrays",
+    )  # fmt: skip
+    cached = np.full((2, 3), 7.0, np.float32)
+    rc = _with_depth_cache(rec, {1: cached})
+    assert rc.depth(1) is cached and loads == []
+    assert float(rc.depth(2)[0, 0]) == 2.0 and loads == [2]
+    assert _with_depth_cache(rec, {}) is rec
