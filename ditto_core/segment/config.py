@@ -55,4 +55,6 @@ class SegmentConfig:
     finger_depth: float = 0.006  # m: ... and this far in front of the object's rendered surface are the hand
     reclaim_tolerance: float = 0.005  # m: hand-mask pixels this close to the object's rendered surface are object
     hidden_behind_hand: float = 0.5  # ... when the hand covers this fraction of the moved last mask
+    # holes of at most this many px enclosed by the object mask are object (per-pixel veto pinholes; 0 keeps them)
+    max_pinhole: int = 20
     seed: int = 0

@@ -35,6 +35,7 @@ from ditto_core.segment.propagate import (
     color_reclaim,
     color_veto,
     complete_edges,
+    fill_pinholes,
     grow_mask,
     render_points,
     visible_mask,
@@ -274,6 +275,7 @@ def segment_recording(
         if obj.colors.total and hand_colors.total:  # the sensor's dropout ring, a few px wide: object-coloured
             rgb_t = rgb_cache[t] if t in rgb_cache else recording.rgb(t)
             om = fill_dropouts(om, rgb_t, depth, obj.colors, [hand_colors, bg_colors], exclude=hm)
+        om = fill_pinholes(om, cfg.max_pinhole)
         if sm is not None:
             sm = complete_edges(sm & ~om, depth, hm | om)
         hid = None

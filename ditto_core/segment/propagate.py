@@ -33,6 +33,7 @@ __all__ = [
     "split_static",
     "correspondences_3d",
     "complete_edges",
+    "fill_pinholes",
     "ColorModel",
     "color_veto",
     "color_reclaim",
@@ -354,6 +355,23 @@ def complete_edges(mask: np.ndarray, depth: np.ndarray, exclude: np.ndarray | No
     if exclude is not None:
         add &= ~exclude
     return mask | add
+
+
+def fill_pinholes(mask: np.ndarray, max_area: int) -> np.ndarray:
+    """``mask`` with its pinholes filled: 4-connected regions outside it of at most ``max_area`` px that it encloses
+    (not touching the image border). Per-pixel decisions (mostly the colour veto: shaded pixels of a red can
+    or of wood closer to the hand's colours; their depth agrees with their neighbours') leave 1-2 px holes in the
+    object, ~40 per frame on the benchmark's can; a real opening (a ring's, a mug handle's) is larger.
+    ``max_area`` <= 0 changes nothing."""
+    if max_area <= 0 or not mask.any():
+        return mask
+    n, lab, st, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
+    x, y, w, h = (st[:, k] for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    H, W = mask.shape
+    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H)
+    small = (st[:, cv2.CC_STAT_AREA] <= max_area) & inner
+    small[0] = False  # label 0: the mask's own pixels
+    return mask | small[lab]
 
 
 class ColorModel:
