@@ -359,10 +359,10 @@ def complete_edges(mask: np.ndarray, depth: np.ndarray, exclude: np.ndarray | No
 
 def fill_pinholes(mask: np.ndarray, max_area: int) -> np.ndarray:
     """``mask`` with its pinholes filled: 4-connected regions outside it of at most ``max_area`` px that it encloses
-    (not touching the image border). Per-pixel decisions (likely the colour veto: the holes are shaded pixels of a red can
-    or of wood closer to the hand's colours; their depth agrees with their neighbours') leave 1-2 px holes in the
-    object, ~40 per frame on the benchmark's can; a real opening (a ring's, a mug handle's) is larger.
-    ``max_area`` <= 0 changes nothing."""
+    (not touching the image border). Per-pixel decisions (likely the colour veto: the holes are shaded pixels of
+    a red can or of wood, closer to the hand's colours; their depth agrees with their neighbours') leave 1-2 px
+    holes in the object, ~40 per frame on the benchmark's can; a real opening (a ring's, a mug handle's) is
+    larger. ``max_area`` <= 0 changes nothing."""
     if max_area <= 0 or not mask.any():
         return mask
     n, lab, st, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
