@@ -285,14 +285,26 @@ def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np
     return sil, zbuf
 
 
+_SQUARED: list[tuple[np.ndarray, np.ndarray]] = []  # the last few (depth, depth**2): one frame's tests share them
+
+
 def depth_squared(depth: np.ndarray) -> np.ndarray:
     """(H, W) depth**2 with 0 where the depth is not finite: the depth-dependent tolerances' term.
 
     The same values as ``np.nan_to_num(depth) ** 2`` wherever the depth is valid (finite, > 0; every caller
-    masks the rest), at a fraction of its cost (no +-inf replacement pass).
+    masks the rest), at a fraction of its cost (no +-inf replacement pass). The result of the last 4 depth
+    arrays is kept (by identity; the segmentation never writes into a depth image), so the dozen tests per
+    frame square it once; treat the returned array as read-only.
     """
+    for d0, sq in _SQUARED:
+        if d0 is depth:
+            return sq
     d = np.asarray(depth)
-    return np.square(np.where(np.isfinite(d), d, 0))
+    sq = np.square(np.where(np.isfinite(d), d, 0))
+    sq.flags.writeable = False
+    _SQUARED.insert(0, (depth, sq))
+    del _SQUARED[4:]
+    return sq
 
 
 def visible_mask(

@@ -18,6 +18,11 @@ def test_depth_squared_is_nan_to_num_squared_on_valid_depth() -> None:
     ok = np.isfinite(d) & (d > 0)
     assert got.dtype == np.float32 and (got[ok] == (np.nan_to_num(d) ** 2)[ok]).all()
     assert (got[~np.isfinite(d)] == 0).all()
+    # one frame's tests share the squared image; another array (even with equal values) gets its own
+    assert depth_squared(d) is got and not got.flags.writeable
+    e = d.copy()
+    e[1, 1] = 2.0
+    assert depth_squared(e) is not got and float(depth_squared(e)[1, 1]) == 4.0
 
 
 def test_color_model_table_follows_added_colours() -> None:
