@@ -42,10 +42,6 @@ class ExtractConfig:
     # 8-12 px patches at half resolution: on the rendered benchmark at 320x240 (objects of 25-40 px) the plain
     # 96 px margin left fast steps with no consistent flow at all ("0 correspondences").
     crop_margin_tight: int = 16
-    # The half-box part of that margin is capped at this many pixels (None = no cap): a large object (the
-    # cabinet door, the drawer: 200-300 px boxes) otherwise gets a crop of 2x its box in each direction, mostly
-    # filled with the mean colour, and the dense flow's time grows with the crop's area.
-    crop_margin_tight_max: int | None = None
     crop_target: int = 128
     max_upscale: int = 4
     # A step that fails or is weak is re-estimated through the recording's intermediate frames (split in two,
@@ -124,10 +120,6 @@ class ExtractConfig:
             raise InvalidConfig(f"crop_margin must be None or >= 0 pixels, got {self.crop_margin!r}")
         if self.crop_margin_tight < 0 or self.crop_target < 0:
             raise InvalidConfig("crop_margin_tight and crop_target must be >= 0 pixels")
-        if self.crop_margin_tight_max is not None and self.crop_margin_tight_max < 0:
-            raise InvalidConfig(
-                f"crop_margin_tight_max must be None or >= 0 pixels, got {self.crop_margin_tight_max!r}"
-            )
         if self.refine_min_pixels < 0 or not (self.refine_max_rotation > 0 and self.refine_max_translation > 0):
             raise InvalidConfig("refine_min_pixels must be >= 0 and refine_max_rotation/translation > 0")
         if not self.refine_hand_support >= 0:

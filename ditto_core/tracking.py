@@ -107,22 +107,15 @@ def _centroid(mask: np.ndarray) -> tuple[float, float]:
 
 
 def _tight_crops(
-    mask_a: np.ndarray,
-    mask_b: np.ndarray,
-    margin: int,
-    target: int,
-    max_upscale: int,
-    margin_max: int | None = None,
+    mask_a: np.ndarray, mask_b: np.ndarray, margin: int, target: int, max_upscale: int
 ) -> tuple[tuple[int, int, int, int], tuple[int, int], int]:
-    """a's crop box (x0, y0, x1, y1) around its mask (its box plus max(margin, half the box side), the half box
-    capped at ``margin_max``), b's crop origin (same size, centred on b's mask by the mask-centroid shift) and
-    the integer upscaling factor."""
+    """a's crop box (x0, y0, x1, y1) around its mask (its box plus max(margin, half the box side)), b's crop
+    origin (same size, centred on b's mask by the mask-centroid shift) and the integer upscaling factor."""
     h, w = mask_a.shape
     (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
     ax0, ay0, ax1, ay1 = mask_bounds(mask_a) or (0, 0, 1, 1)
     bw, bh = ax1 - ax0, ay1 - ay0
-    half = max(bw, bh) // 2
-    m = max(int(margin), half if margin_max is None else min(half, int(margin_max)))
+    m = max(int(margin), max(bw, bh) // 2)
     x0, y0 = max(0, ax0 - m), max(0, ay0 - m)
     x1, y1 = min(w, ax1 + m), min(h, ay1 + m)
     bx = int(np.clip(x0 + round(ub - ua), 0, w - (x1 - x0)))
@@ -140,7 +133,6 @@ def _correspond_tight(
     margin: int,
     target: int,
     max_upscale: int,
-    margin_max: int | None = None,
 ) -> Correspondences:
     """Correspondences on tight, re-centred, upscaled crops of the images, filled outside the masks with the
     object's mean colour (:func:`fill_outside`; full-image pixels).
@@ -149,7 +141,7 @@ def _correspond_tight(
     (one per original pixel, so inlier counts stay comparable); their positions are mapped back exactly."""
     import cv2
 
-    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale, margin_max)
+    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale)
     cw, ch = x1 - x0, y1 - y0
     M = mask_a[y0:y1, x0:x1]
     # filled outside the masks with the object's mean colour: on the crops only (the same pixels as filling
@@ -218,7 +210,6 @@ def estimate_motion(
     max_correspondences: int | None = 20000,
     crop_margin: int | None = None,
     tight_margin: int | None = None,
-    tight_margin_max: int | None = None,
     crop_target: int = 0,
     max_upscale: int = 1,
     seed: int = 0,
@@ -228,7 +219,7 @@ def estimate_motion(
     ``mask_b`` (optional, the object mask in image b): when given, both images are filled outside their masks
     (:func:`fill_outside`) before the correspondences are computed, and with ``crop_margin`` b's crop is
     centred on b's mask (same size as a's crop around a's mask). With ``mask_b`` and ``tight_margin`` the
-    crops are tight instead (box + max(tight_margin, half the box, capped at ``tight_margin_max``)) and
+    crops are tight instead (box + max(tight_margin, half the box)) and
     upscaled by an integer factor until the object's box side reaches ``crop_target`` pixels (at most
     ``max_upscale``).
 
@@ -243,9 +234,7 @@ def estimate_motion(
     use_b = mask_b is not None and mask_b.shape == rgb_b.shape[:2] and bool(mask_b.any())
     if use_b and tight_margin is not None and rgb_a.shape == rgb_b.shape:
         assert mask_b is not None
-        corr = _correspond_tight(
-            method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale, tight_margin_max
-        )
+        corr = _correspond_tight(method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale)
     else:
         if use_b:
             assert mask_b is not None

@@ -208,7 +208,6 @@ def extract_trajectory(
                 max_correspondences=cfg.max_correspondences,
                 crop_margin=cfg.crop_margin,
                 tight_margin=cfg.crop_margin_tight if cfg.crop_margin is not None else None,
-                tight_margin_max=cfg.crop_margin_tight_max,
                 crop_target=cfg.crop_target,
                 max_upscale=cfg.max_upscale,
                 seed=seed,

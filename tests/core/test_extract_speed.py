@@ -11,7 +11,7 @@ from ditto_core.correspondence import get_method
 from ditto_core.correspondence.base import Correspondences
 from ditto_core.direct_alignment import _cross, _median
 from ditto_core.recording import MaskKind, Recording
-from ditto_core.tracking import _centroid, _tight_crops, fill_outside, mean_colour
+from ditto_core.tracking import _centroid, fill_outside, mean_colour
 from ditto_core.trajectory import ExtractConfig, extract_trajectory
 from tests.core.synth import small_sequence
 
@@ -60,17 +60,6 @@ def test_fill_outside_and_centroid_match_the_whole_image_formulas() -> None:
     np.testing.assert_array_equal(fill_outside(img, np.zeros_like(m)), img)
     vs, us = np.nonzero(m)
     assert _centroid(m) == (us.mean(), vs.mean())
-
-
-def test_tight_crop_margin_cap() -> None:
-    m = np.zeros((480, 640), bool)
-    m[100:341, 150:401] = True  # a 251 x 241 px object: half its box is 125 px
-    (x0, y0, x1, y1), (bx, by), s = _tight_crops(m, m, 16, 128, 4)
-    assert (x0, y0, x1, y1, s) == (25, 0, 526, 466, 1) and (bx, by) == (x0, y0)
-    (x0, y0, x1, y1), _, _ = _tight_crops(m, m, 16, 128, 4, margin_max=40)
-    assert (x0, y0, x1, y1) == (110, 60, 441, 381)
-    (x0, y0, x1, y1), _, _ = _tight_crops(m, m, 16, 128, 4, margin_max=8)  # the fixed margin still holds
-    assert (x0, y0, x1, y1) == (134, 84, 417, 357)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 10, 11, 2000, 2001])
