@@ -84,6 +84,14 @@ class ExtractConfig:
     # from the true motion) -> 0.0011, paperroll demo 1 32 -> 34 0.017 -> 0.0012, pour_cup demo 0 36 -> 39
     # 0.0017 -> 0.0029 (weight 1, the hand as part of the object: 0.022; the mug is not fixed in the hand).
     refine_hand_support: float = 0.1
+    # The support assumes the hand moves rigidly with the object: it is kept only when the hand's pixels alone,
+    # refined from the supported result (at most refine_hand_gate_pixels of them; trajectory.hand_slip), turn
+    # less than this (rad) away from it; otherwise the object is refined alone and the hand is not used for the
+    # fallback either (None: no check). Chosen from measured hand-vs-result angles: rigid grasps (paperroll,
+    # hanoi_ring, sponge_tray demos 0-4, where the support helps) <= 0.0136 rad; the synthetic hand sliding
+    # 0.045 rad/frame 0.035-0.145; pour_cup's mug turning in the hand up to 0.06 (and one 0.28) on some steps.
+    refine_hand_gate: float | None = 0.02
+    refine_hand_gate_pixels: int = 1000
     # Accept a refinement only if a residual it did not optimise does not get worse: the correlation of a's
     # interior pixels (>= 5 px inside the masks, the refinement's own sample left out) with b at their
     # projections (direct_alignment.photometric_agreement). The thin paper roll turning upright under the hand:
@@ -124,6 +132,10 @@ class ExtractConfig:
             raise InvalidConfig("refine_min_pixels must be >= 0 and refine_max_rotation/translation > 0")
         if not self.refine_hand_support >= 0:
             raise InvalidConfig(f"refine_hand_support must be >= 0, got {self.refine_hand_support!r}")
+        if self.refine_hand_gate is not None and not self.refine_hand_gate > 0:
+            raise InvalidConfig(f"refine_hand_gate must be > 0 or None, got {self.refine_hand_gate!r}")
+        if self.refine_hand_gate_pixels < 6:
+            raise InvalidConfig(f"refine_hand_gate_pixels must be >= 6, got {self.refine_hand_gate_pixels!r}")
         if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
             raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
 

@@ -23,7 +23,7 @@ from ditto_core.documents import IntrinsicsDoc, StepMetrics, TrajDocument, as_ne
 from ditto_core.errors import InvalidRecording, TrackingFailed
 from ditto_core.extract_config import ExtractConfig
 from ditto_core.recording import MaskKind, Recording
-from ditto_core.rigid import refine_icp
+from ditto_core.rigid import refine_icp, rotation_angle
 from ditto_core.sampling import sample_frames, sample_frames_with_masks, tracking_mask
 from ditto_core.tracking import depth_at, estimate_motion, fill_outside, lift_correspondences
 
@@ -87,6 +87,25 @@ def _gray(rgb: np.ndarray) -> np.ndarray:
     import cv2
 
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+
+
+def hand_slip(
+    gray_a: np.ndarray, depth_a: np.ndarray, hand_a: np.ndarray, gray_b: np.ndarray, depth_b: np.ndarray,
+    hand_b: np.ndarray, K: Intrinsics, T_b_a: np.ndarray, seed: int, cfg: ExtractConfig,
+) -> float:  # fmt: skip
+    """How far (rad) the hand's own motion a -> b is from ``T_b_a`` (the object's, camera frames): the hand's
+    pixels alone refined directly from ``T_b_a`` (:func:`refine_motion_direct`, at most
+    ``cfg.refine_hand_gate_pixels`` pixels) and the rotation between the two; inf when the
+    hand shows fewer than ``cfg.refine_min_pixels // 2`` usable pixels (nothing to tell).
+
+    Args:
+        gray_a, gray_b: (H, W) grey images; depth_a, depth_b: (H, W) metres; hand_a, hand_b: (H, W) bool hand
+            masks; K: the camera; T_b_a: (4, 4) the object's motion a -> b; seed: the pixel subset's seed."""
+    opts = {**dict(cfg.refine_options), "max_pixels": cfg.refine_hand_gate_pixels}
+    ref = refine_motion_direct(gray_a, depth_a, hand_a, gray_b, depth_b, hand_b, K, T_b_a, seed=seed, **opts)
+    if ref.used < cfg.refine_min_pixels // 2:
+        return float("inf")
+    return rotation_angle(ref.T_b_a[:3, :3] @ np.asarray(T_b_a)[:3, :3].T)
 
 
 def extract_trajectory(
@@ -287,6 +306,15 @@ def extract_trajectory(
             ha, hb = recording.mask(MaskKind.HAND, fa), recording.mask(MaskKind.HAND, fb)
             support = {"support_a": ha, "support_b": hb, "support_weight": cfg.refine_hand_support}
         out = attempt(ma, mb, (ma, mb), support)
+        if support is not None and out is not None and out is not M and cfg.refine_hand_gate is not None:
+            # the support assumes a rigid grasp: keep it only where the hand's own motion agrees with the result
+            assert ha is not None and hb is not None
+            t = time.perf_counter()
+            slip = hand_slip(ga, da, ha, gb, db, hb, K, out, seed, cfg)
+            timings["refine"] += time.perf_counter() - t
+            if not slip <= cfg.refine_hand_gate:  # the hand moved otherwise (or showed too little to tell)
+                out = attempt(ma, mb, (ma, mb))
+                hand = False  # nor is it a rigid extension of the object for the fallback below
         if out is None and hand and cfg.refine_hand_fallback:
             # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
             out = attempt(*with_hand_masks(), (ma, mb))

@@ -46,6 +46,9 @@ class SyntheticConfig:
     motion_translation: tuple[float, float, float] = (0.10, 0.03, 0.09)
     motion_rotation: tuple[float, float, float] = (0.0, 0.35, 0.25)
     hand: bool = True
+    # the hand's slip about the object's vertical (body z) axis while it holds it, rad per frame from t_start:
+    # 0 = a rigid grasp; a re-gripping or sliding human hand is not fixed to the object
+    hand_slip: float = 0.0
     # depth noise sigma = depth_noise * z^2 (metres; 0.0015 -> 0.7 mm at 0.7 m); fraction of depth dropouts
     depth_noise: float = 0.0015
     dropout: float = 0.01

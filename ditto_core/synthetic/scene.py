@@ -43,14 +43,16 @@ def _object_pose(cfg: SyntheticConfig, i: int) -> np.ndarray:
 
 def _hand_pose(cfg: SyntheticConfig, i: int, T_world_body: np.ndarray) -> np.ndarray | None:
     """The hand covers part of the object's camera-facing side; it approaches two frames before t_start and holds
-    the object rigidly from t_start to t_stop (the grasp of t_start, fixed in the body frame)."""
+    the object from t_start to t_stop: the grasp of t_start, fixed in the body frame, turned about the body's z axis
+    by ``hand_slip`` rad per frame (0: rigidly)."""
     if not cfg.hand or i < cfg.t_start - 2 or i > cfg.t_stop + 2:
         return None
     if cfg.t_start < i <= cfg.t_stop:
         T_grasp = _object_pose(cfg, cfg.t_start)
         held = _hand_pose(cfg, cfg.t_start, T_grasp)
         assert held is not None
-        return T_world_body @ np.linalg.inv(T_grasp) @ held
+        slip = pose(so3_exp(np.array([0.0, 0.0, cfg.hand_slip * (i - cfg.t_start)])), (0.0, 0.0, 0.0))
+        return T_world_body @ slip @ np.linalg.inv(T_grasp) @ held
     half = np.asarray(cfg.object.size) / 2
     T_body_world = np.linalg.inv(T_world_body)
     cam_w = (

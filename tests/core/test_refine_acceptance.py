@@ -238,3 +238,59 @@ def test_extraction_passes_the_hand_as_support(monkeypatch: pytest.MonkeyPatch) 
     seen.clear()
     trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine_hand_support=0.0))
     assert seen and all(w is None for w in seen), seen
+
+
+def _held_sequence(slip: float) -> object:
+    """A 320x240, 12-frame demo: the hand holds the object from frame 2 to 10 (it moves 5 cm and turns 0.25 rad),
+    turning about the object's vertical axis by ``slip`` rad per frame (0: a rigid grasp)."""
+    from ditto_core.synthetic import SyntheticConfig, make_sequence
+
+    return make_sequence(
+        SyntheticConfig(
+            width=320, height=240, fx=300, fy=300, num_frames=12, t_start=2, t_stop=10,
+            motion_translation=(0.04, 0.01, 0.03), motion_rotation=(0.0, 0.2, 0.15), seed=3, hand_slip=slip,
+        )
+    )  # fmt: skip
+
+
+def _chained(seq: object, traj: object) -> float:
+    """Largest chained rotation error (rad) of ``traj`` against the sequence's true poses."""
+    P, fr = traj.poses(), traj.frames  # type: ignore[attr-defined]
+    T = seq.T_cam_body  # type: ignore[attr-defined]
+    return max(
+        rotation_angle((P[k] @ np.linalg.inv(P[0]))[:3, :3] @ (T[fr[k]] @ np.linalg.inv(T[fr[0]]))[:3, :3].T)
+        for k in range(1, len(fr))
+    )
+
+
+def test_a_sliding_hand_is_not_used_as_support(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The hand slides 0.045 rad per frame about the object (a re-gripping human hand): as a support it drags the
+    object's steps with it (chained ~0.06 rad), the gate (``refine_hand_gate``: the hand's own motion vs the
+    supported result) drops it on every step and the chain is back to the object alone's (~0.002 rad). A rigid
+    grasp passes the gate on every step and keeps the support's result."""
+    slips: list[float] = []
+    original = trajectory.hand_slip
+
+    def spy(*args, **kw):  # type: ignore[no-untyped-def]
+        slips.append(original(*args, **kw))
+        return slips[-1]
+
+    monkeypatch.setattr(trajectory, "hand_slip", spy)
+    gate = trajectory.ExtractConfig().refine_hand_gate
+    assert gate is not None
+    sliding = _held_sequence(0.045)
+    rec = sliding.recording
+    alone = _chained(sliding, trajectory.extract_trajectory(rec, trajectory.ExtractConfig(refine_hand_support=0.0)))
+    ungated = _chained(sliding, trajectory.extract_trajectory(rec, trajectory.ExtractConfig(refine_hand_gate=None)))
+    assert not slips
+    gated = _chained(sliding, trajectory.extract_trajectory(rec, trajectory.ExtractConfig()))
+    assert ungated > 0.02, ungated  # the test can fail: the sliding hand as support is wrong
+    assert gated < 0.005 and gated <= alone + 0.001, (gated, alone)
+    # 1 frame per step, the hand turned 0.045 rad; measured 0.035-0.038 (the supported result follows it a little)
+    assert len(slips) >= 6 and min(slips) > 1.5 * gate, slips
+    slips.clear()
+    rigid = _held_sequence(0.0)
+    held = trajectory.extract_trajectory(rigid.recording, trajectory.ExtractConfig())
+    assert len(slips) >= 6 and max(slips) < gate / 4, slips
+    kept = trajectory.extract_trajectory(rigid.recording, trajectory.ExtractConfig(refine_hand_gate=None))
+    np.testing.assert_allclose(np.asarray(held.poses()), np.asarray(kept.poses()), atol=1e-12)
