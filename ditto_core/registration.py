@@ -63,8 +63,9 @@ __all__ = [
 class RegistrationConfig:
     """Options of :func:`register_on_table`."""
 
-    # Yaw hypotheses per candidate, evenly spaced over 360 deg (plus every seed transform).
-    yaw_hypotheses: int = 24
+    # Yaw hypotheses per candidate, evenly spaced over 360 deg (plus every seed transform); 16 x 20 ICP
+    # iterations converge where 24 x 10 left the right yaw of the 60 deg synthetic case 16 mm off.
+    yaw_hypotheses: int = 16
     # Live segments tried, best appearance/size first (plus the seeds' locations).
     max_candidates: int = 3
     # Demo object points used (random subset; the cloud of a 640x480 view has thousands).
@@ -73,7 +74,7 @@ class RegistrationConfig:
     max_target_points: int = 2500
     coverage_points: int = 800
     # Batched ICP: iterations and the correspondence distance schedule (m), coarse to fine.
-    icp_iterations: int = 10
+    icp_iterations: int = 20
     icp_distances: tuple[float, ...] = (0.03, 0.015, 0.008)
     # Live points this far (m) beyond the demo object's horizontal radius around a candidate are ignored.
     search_margin: float = 0.04
@@ -88,10 +89,12 @@ class RegistrationConfig:
     feature_weight: float = 0.3
     # Local refinement of the best refine_top distinct hypotheses: a grid of (2 refine_grid + 1)^2 in-plane
     # shifts (refine_shift m apart, then 1/2 and 1/4 of that) x 7 yaws (0.02 rad apart, then 0.01, 0.005),
-    # scored geometrically and photometrically.
+    # scored geometrically and photometrically. The wide grid (+-8 mm, then +-4, +-2) reaches the pose whose
+    # photometric evidence is sharp (a few mm) from an ICP result ~1 cm off (the 60 deg synthetic case: with
+    # +-9/4.5/2.25 mm of 3 mm steps, or +-2-step finer grids, it stays 2-4 mm off and the 180 deg flip ties).
     refine_top: int = 3
-    refine_grid: int = 3
-    refine_shift: float = 0.003
+    refine_grid: int = 4
+    refine_shift: float = 0.002
     # Hypotheses within this score of the best are tied: the one with the smallest rotation wins.
     ambiguity: float = 0.02
     # A convincing result: fitness, coverage at least, violation at most these.
@@ -100,7 +103,8 @@ class RegistrationConfig:
     max_violation: float = 0.12
     # Points closer than this (m) to the table plane are the table, not the object.
     table_clearance: float = 0.004
-    tabletop: TabletopConfig = field(default_factory=TabletopConfig)
+    # the deterministic numpy plane fit (open3d's parallel segment_plane is not reproducible run to run)
+    tabletop: TabletopConfig = field(default_factory=lambda: TabletopConfig(plane_fit="numpy"))
     seed: int = 0
 
 

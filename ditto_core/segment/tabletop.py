@@ -48,7 +48,7 @@ class TabletopConfig:
     seed: int = 0  # RANSAC seed
     # "numpy": seeded RANSAC + least squares, the same plane every run (the segmentation's); "open3d": open3d's
     # parallel segment_plane, which returns one of nearly equal planes run to run despite the seed (the
-    # registration and the robot's perception keep it: their searches were tuned on it)
+    # robot's perception keeps it; the registration's RegistrationConfig.tabletop uses "numpy")
     plane_fit: str = "open3d"
 
 

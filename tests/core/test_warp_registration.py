@@ -187,3 +187,62 @@ def test_plane_frame_parametrisation_round_trip(seq: SyntheticSequence, live_tur
         # a point on the demo table stays on the live table (the tabletop prior)
         foot = dv.origin + 0.1 * dv.E[:, 0] + 0.05 * dv.E[:, 1]
         assert abs(lv.plane.height(transform_points(T, foot[None]))[0]) < 1e-9
+
+
+def test_registration_plane_fit_is_deterministic(seq: SyntheticSequence, live_turned: LiveScene) -> None:
+    """The registration's table planes are the seeded numpy fit: the same views, the same transform, bitwise
+    (open3d's parallel segment_plane returned one of two planes from call to call, even single-threaded)."""
+    from ditto_core.registration import RegistrationConfig
+
+    assert RegistrationConfig().tabletop.plane_fit == "numpy"
+    rec = live_turned.recording
+    planes = {tuple(first_view(rec, segments=True).plane.normal) for _ in range(5)}
+    assert len(planes) == 1
+    mask = seq.recording.require_mask(MaskKind.OBJECT, 0)
+    Ts = [
+        register_on_table(first_view(seq.recording, segments=False), mask, first_view(rec, segments=True))
+        for _ in range(2)
+    ]
+    assert Ts[0] is not None and Ts[1] is not None
+    np.testing.assert_array_equal(Ts[0].T_b_a, Ts[1].T_b_a)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tilt,lift", [(1e-5, 0.0), (1e-3, 0.0), (0.0, 1e-4)])
+def test_tiny_plane_change_keeps_the_answer(
+    seq: SyntheticSequence, traj: TrajDocument, monkeypatch: pytest.MonkeyPatch, tilt: float, lift: float
+) -> None:
+    """The 60 deg case (a near-symmetric box: the right yaw and its 180 deg flip fit the depth alike) keeps its
+    answer, with a clear score margin, when both views' table planes tilt by ``tilt`` rad or lift by ``lift`` m."""
+    import ditto_core.registration_views as rv
+    from ditto_core.registration_views import clear_demo_views
+    from ditto_core.segment import tabletop
+
+    live = make_live_scene(
+        seq, object_shift=(0.06, -0.08), object_yaw=1.05, secondary_shift=(-0.06, 0.08), secondary_yaw=0.7
+    )
+    orig = tabletop.fit_table_plane
+
+    def tilted(*args: object, **kwargs: object) -> tabletop.Plane:
+        p = orig(*args, **kwargs)  # type: ignore[arg-type]
+        axis = np.cross(p.normal, [0.0, 0.0, 1.0])
+        axis /= np.linalg.norm(axis)
+        n = p.normal * np.cos(tilt) + np.cross(axis, p.normal) * np.sin(tilt)
+        return tabletop.Plane(normal=n, offset=p.offset + lift, inlier_ratio=p.inlier_ratio)
+
+    results = []
+    for patched in (False, True):
+        if patched:
+            monkeypatch.setattr(tabletop, "fit_table_plane", tilted)
+            monkeypatch.setattr(rv, "fit_table_plane", tilted)
+        clear_demo_views()
+        w = warp_trajectory(traj, seq.recording, live.recording, WarpConfig(method="sift"))
+        assert w.match_source["object"] == "registration"
+        eo = _err(np.asarray(w.T_live_demo_object), live.T_live_demo_object, seq.T_cam_body[0][:3, 3])
+        assert eo[0] < 0.005 and eo[1] < 0.05, f"object {eo[0] * 1000:.1f} mm / {eo[1]:.3f} rad"
+        # the runner-up (the 180 deg flip) trails by a clear margin, not a knife edge
+        assert w.object_match["margin"] > 0.1, w.object_match
+        results.append(np.asarray(w.T_live_demo_object))
+    clear_demo_views()
+    e = _err(results[1], results[0], seq.T_cam_body[0][:3, 3])
+    assert e[0] < 0.003 and e[1] < 0.01, e
