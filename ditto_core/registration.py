@@ -259,6 +259,36 @@ def _icp(
     return yaw, shift
 
 
+def _pose_key(yaw: float, shift: np.ndarray) -> tuple[int, ...]:
+    """A hypothesis' (yaw, in-plane shift) rounded to 0.05 rad and 4 mm: equal keys are the same pose."""
+    return (int(np.round(((yaw + np.pi) % (2 * np.pi)) / 0.05)), *(int(v) for v in np.round(shift / 0.004)))
+
+
+def _staged_icp(
+    src: np.ndarray, src_n: np.ndarray, eye: np.ndarray, tree: object, tgt: np.ndarray, tgt_n: np.ndarray,
+    yaw: np.ndarray, shift: np.ndarray, cfg: RegistrationConfig,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`_icp` over ``cfg.icp_distances``, the hypotheses that have converged to the same pose (the same
+    :func:`_pose_key`) before the finest distance continued as one: (H,) yaws and (H, 2) shifts, a merged
+    hypothesis' result repeated for each of its starts."""
+    dists = cfg.icp_distances
+    per = max(1, cfg.icp_iterations // len(dists))
+    coarse = per * (len(dists) - 1)
+    if len(dists) < 2 or coarse >= cfg.icp_iterations:
+        return _icp(src, src_n, eye, tree, tgt, tgt_n, yaw, shift, cfg)
+    # the same schedule as one _icp call: `per` iterations per coarse distance, the rest at the finest
+    y1, s1 = _icp(src, src_n, eye, tree, tgt, tgt_n, yaw, shift, cfg, iterations=coarse, distances=dists[:-1])
+    first: dict[tuple[int, ...], int] = {}
+    owner = np.array([first.setdefault(_pose_key(float(y), s), i) for i, (y, s) in enumerate(zip(y1, s1, strict=True))])
+    uniq = np.unique(owner)
+    y2, s2 = _icp(
+        src, src_n, eye, tree, tgt, tgt_n, y1[uniq], s1[uniq], cfg,
+        iterations=cfg.icp_iterations - coarse, distances=dists[-1:],
+    )  # fmt: skip
+    pos = np.searchsorted(uniq, owner)
+    return y2[pos], s2[pos]
+
+
 def _candidates(model: _Model, live: TableView, cfg: RegistrationConfig) -> list[np.ndarray]:
     """Plane-frame (x, y) centres of the live segments most like the demo object, best first."""
     ranked: list[tuple[float, np.ndarray]] = []
@@ -339,7 +369,7 @@ def register_on_table(
             if np.linalg.norm(_rz(np.asarray(yaw))[:2, :2] @ src_c + shift - c) < model.radius + cfg.search_margin:
                 y0.append(yaw)
                 s0.append(shift)
-        yaw_r, shift_r = _icp(
+        yaw_r, shift_r = _staged_icp(
             model.plane[:k], model.plane_normals[:k], eye, tree, tgt, tgt_n, np.asarray(y0), np.asarray(s0), cfg
         )
         n_hyp += len(y0)
@@ -348,7 +378,7 @@ def register_on_table(
         seen: set[tuple[int, int, int]] = set()
         keep = []
         for i, (y, s) in enumerate(zip(yaw_r, shift_r, strict=True)):
-            key = (int(np.round(((y + np.pi) % (2 * np.pi)) / 0.05)), *(int(v) for v in np.round(s / 0.004)))
+            key = _pose_key(float(y), s)
             if key in seen:  # hypotheses that converged to the same pose are scored once
                 continue
             seen.add(key)  # type: ignore[arg-type]
