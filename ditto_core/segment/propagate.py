@@ -377,13 +377,19 @@ def fill_pinholes(mask: np.ndarray, max_area: int) -> np.ndarray:
     larger. ``max_area`` <= 0 changes nothing."""
     if max_area <= 0 or not mask.any():
         return mask
-    n, lab, st, _ = cv2.connectedComponentsWithStats((~mask).astype(np.uint8), connectivity=4)
-    x, y, w, h = (st[:, k] for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    # on the mask's box plus a 1 px ring (all outside, connected): a region touching the crop's edge is outside
+    bx, by, bw, bh = cv2.boundingRect(mask.astype(np.uint8))
     H, W = mask.shape
-    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H)
+    y0, y1, x0, x1 = max(0, by - 1), min(H, by + bh + 1), max(0, bx - 1), min(W, bx + bw + 1)
+    crop = mask[y0:y1, x0:x1]
+    n, lab, st, _ = cv2.connectedComponentsWithStats((~crop).astype(np.uint8), connectivity=4)
+    x, y, w, h = (st[:, k] for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+    inner = (x > 0) & (y > 0) & (x + w < crop.shape[1]) & (y + h < crop.shape[0])
     small = (st[:, cv2.CC_STAT_AREA] <= max_area) & inner
     small[0] = False  # label 0: the mask's own pixels
-    return mask | small[lab]
+    out = mask.copy()
+    out[y0:y1, x0:x1] |= small[lab]
+    return out
 
 
 class ColorModel:
