@@ -48,15 +48,20 @@ def test_split_static_follows_the_moving_part() -> None:
     assert split_static(A, C, cfg, rng) is None
 
 
+def _flush_drawer_wall() -> tuple[np.ndarray, np.ndarray]:
+    """A wall at 1 m seen head-on, every pixel lifted: (H*W, 3) points and the (H*W,) drawer-front mask
+    (pixels 50 < u < 110, 40 < v < 80, flush with the wall at frame 0)."""
+    us, vs = np.meshgrid(np.arange(K.width), np.arange(K.height))
+    uv = np.stack([us.ravel(), vs.ravel()], axis=1).astype(np.float64)
+    drawer = (us > 50) & (us < 110) & (vs > 40) & (vs < 80)
+    return lift_pixels(uv, np.full(uv.shape[0], 1.0), K), drawer.ravel()
+
+
 def test_part_votes_separate_carcass_and_drawer() -> None:
     # frame 0: a wall at 1.0 m (the carcass) with a drawer front flush in its middle; later the drawer
     # is pulled 10 cm towards the camera. Depth maps are rendered from the points (z-buffer).
     h, w = K.height, K.width
-    us, vs = np.meshgrid(np.arange(w), np.arange(h))
-    drawer = (us > 50) & (us < 110) & (vs > 40) & (vs < 80)
-    uv = np.stack([us.ravel(), vs.ravel()], axis=1).astype(np.float64)
-    P = lift_pixels(uv, np.full(uv.shape[0], 1.0), K)
-    is_drawer = drawer.ravel()
+    P, is_drawer = _flush_drawer_wall()
     depths, hands, motions = [], [], []
     for pull in (0.06, 0.08, 0.1):
         M = _translation([0.0, 0.0, -pull])
@@ -82,11 +87,7 @@ def test_part_votes_with_colours_keep_the_flush_carcass_rim_static() -> None:
     # moved with the drawer, the wall's rim next to the front lands on the moved front's plane (depth agrees,
     # a "moving" vote); its colour does not agree there
     h, w = K.height, K.width
-    us, vs = np.meshgrid(np.arange(w), np.arange(h))
-    drawer = (us > 50) & (us < 110) & (vs > 40) & (vs < 80)
-    uv = np.stack([us.ravel(), vs.ravel()], axis=1).astype(np.float64)
-    P = lift_pixels(uv, np.full(uv.shape[0], 1.0), K)
-    is_drawer = drawer.ravel()
+    P, is_drawer = _flush_drawer_wall()
     white, brown = np.array([230.0, 230.0, 230.0]), np.array([110.0, 60.0, 30.0])
     colors = np.where(is_drawer[:, None], brown, white)
     depths, images, motions = [], [], []
