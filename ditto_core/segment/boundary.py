@@ -19,7 +19,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ditto_core.camera import valid_depth
+from ditto_core.camera import mask_bounds, valid_depth
 from ditto_core.segment.propagate import ColorModel, color_veto
 
 __all__ = ["hand_band", "fill_dropouts"]
@@ -74,17 +74,18 @@ def fill_dropouts(
     pixels of ``exclude`` (the hand mask) never join. With no usable colour model every depth-less
     neighbour within ``rings`` px joins.
     """
-    if not mask.any():
+    box = mask_bounds(mask)
+    if box is None:
         return mask
     free = ~valid_depth(depth)
     if exclude is not None:
         free &= ~exclude
     if not free.any():
         return mask
-    x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+    x0, y0, x1, y1 = box
     H, W = mask.shape
     pad = rings + 1
-    sl = (slice(max(y - pad, 0), min(y + h + pad, H)), slice(max(x - pad, 0), min(x + w + pad, W)))
+    sl = (slice(max(y0 - pad, 0), min(y1 + pad, H)), slice(max(x0 - pad, 0), min(x1 + pad, W)))
     m, fr = mask[sl].copy(), free[sl]
     cand = _ring(m, rings) & fr
     if not cand.any():

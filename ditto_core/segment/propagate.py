@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ditto_core.camera import Intrinsics, lift_pixels, project_points, valid_depth
+from ditto_core.camera import Intrinsics, lift_pixels, mask_bounds, project_points, valid_depth
 from ditto_core.errors import InvalidConfig
 
 __all__ = [
@@ -375,12 +375,12 @@ def fill_pinholes(mask: np.ndarray, max_area: int) -> np.ndarray:
     a red can or of wood, closer to the hand's colours; their depth agrees with their neighbours') leave 1-2 px
     holes in the object, ~40 per frame on the benchmark's can; a real opening (a ring's, a mug handle's) is
     larger. ``max_area`` <= 0 changes nothing."""
-    if max_area <= 0 or not mask.any():
+    box = mask_bounds(mask) if max_area > 0 else None
+    if box is None:
         return mask
     # on the mask's box plus a 1 px ring (all outside, connected): a region touching the crop's edge is outside
-    bx, by, bw, bh = cv2.boundingRect(mask.astype(np.uint8))
     H, W = mask.shape
-    y0, y1, x0, x1 = max(0, by - 1), min(H, by + bh + 1), max(0, bx - 1), min(W, bx + bw + 1)
+    y0, y1, x0, x1 = max(0, box[1] - 1), min(H, box[3] + 1), max(0, box[0] - 1), min(W, box[2] + 1)
     crop = mask[y0:y1, x0:x1]
     n, lab, st, _ = cv2.connectedComponentsWithStats((~crop).astype(np.uint8), connectivity=4)
     x, y, w, h = (st[:, k] for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
