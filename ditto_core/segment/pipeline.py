@@ -154,7 +154,8 @@ def segment_recording(
     # articulated objects: the moving part (drawer, door) is the object, its static carcass is not
     carcass: Track | None = None
     articulated = False
-    cached = _with_depth_cache(recording, video.depth_cache)
+    # the frames the tracking pass kept (and frame 0's): the part split, the mask pass and the re-fit read them
+    cached = _with_frame_cache(recording, {0: depth0, **video.depth_cache}, rgb_cache)
     split = split_parts(cached, obj, cfg.parts)
     if split is not None:
         carcass = apply_split(split, obj, cached, rng, cfg)
@@ -204,8 +205,7 @@ def segment_recording(
     hidden: list[int] = []
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
-        depth = depth0 if t == 0 else video.depth_cache.get(t)
-        depth = recording.depth(t) if depth is None else depth
+        depth = cached.depth(t)
         hm = hand_mask(t)
         heights = table0.heights if t == 0 else video.heights_cache.get(t)
         heights = plane_heights(depth, K, plane) if heights is None else heights
@@ -225,7 +225,7 @@ def segment_recording(
                 other = carc if other is None else other | carc
             om = object_mask(obj, t, depth, heights, hm, other, K, cfg)
             if obj.colors.total and hand_colors.total:
-                rgb_t = rgb_cache[t] if t in rgb_cache else recording.rgb(t)
+                rgb_t = cached.rgb(t)
                 vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
                 # and the other way round: object-coloured pixels inside the (dilated) hand mask that lie on
                 # the tracked object's rendered surface belong to it (the gaps between the fingers)
@@ -273,7 +273,7 @@ def segment_recording(
                     sm = grow_mask(sec_vis & ~om, region, depth, cfg.propagate) & ~om & ~hm
         om = complete_edges(om, depth, hm)
         if obj.colors.total and hand_colors.total:  # the sensor's dropout ring, a few px wide: object-coloured
-            rgb_t = rgb_cache[t] if t in rgb_cache else recording.rgb(t)
+            rgb_t = cached.rgb(t)
             om = fill_dropouts(om, rgb_t, depth, obj.colors, [hand_colors, bg_colors], exclude=hm)
         om = fill_pinholes(om, cfg.max_pinhole)
         if sm is not None:
@@ -351,16 +351,24 @@ def segment_recording(
     return SegmentationResult(masks=masks, time_steps=ts, report=rep)
 
 
-def _with_depth_cache(recording: Recording, cache: dict[int, np.ndarray]) -> Recording:
-    """``recording`` whose depth frames come from ``cache`` (the tracking pass's) where it holds them."""
-    if not cache:
+def _with_frame_cache(
+    recording: Recording, depths: dict[int, np.ndarray], rgbs: dict[int, np.ndarray] | None = None
+) -> Recording:
+    """``recording`` whose depth and RGB frames come from ``depths`` / ``rgbs`` (the tracking pass's) where
+    they hold them; the others are loaded."""
+    if not depths and not rgbs:
         return recording
+    rgb_cache = rgbs or {}
 
-    def load(i: int) -> np.ndarray:
-        d = cache.get(i)
+    def load_depth(i: int) -> np.ndarray:
+        d = depths.get(i)
         return recording.depth(i) if d is None else d
 
-    return replace(recording, load_depth=load)
+    def load_rgb(i: int) -> np.ndarray:
+        c = rgb_cache.get(i)
+        return recording.rgb(i) if c is None else c
+
+    return replace(recording, load_depth=load_depth, load_rgb=load_rgb)
 
 
 def _ranges(frames: list[int]) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ditto_core.recording import Recording, TimeSteps
-from ditto_core.segment.pipeline import _with_depth_cache
+from ditto_core.segment.pipeline import _with_frame_cache
 from ditto_core.segment.propagate import ColorModel, depth_squared
 
 
@@ -59,7 +59,11 @@ def test_depth_cache_serves_cached_frames_and_loads_the_rest() -> None:
         load_mask=lambda k, i: None, source="<test>", layout="arrays",
     )  # fmt: skip
     cached = np.full((2, 3), 7.0, np.float32)
-    rc = _with_depth_cache(rec, {1: cached})
+    rc = _with_frame_cache(rec, {1: cached})
     assert rc.depth(1) is cached and loads == []
     assert float(rc.depth(2)[0, 0]) == 2.0 and loads == [2]
-    assert _with_depth_cache(rec, {}) is rec
+    assert _with_frame_cache(rec, {}) is rec
+    # cached RGB frames are served the same way; the others are loaded
+    rgb1 = np.full((2, 3, 3), 9, np.uint8)
+    rr = _with_frame_cache(rec, {}, {1: rgb1})
+    assert rr.rgb(1) is rgb1 and int(rr.rgb(2).max()) == 0
