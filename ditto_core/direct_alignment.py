@@ -177,9 +177,13 @@ def refine_motion_direct(
         :class:`DirectRefinement`; ``T_b_a`` is the input unchanged when fewer than 6 pixels can be used.
     """
     ker = np.ones((2 * erode + 1, 2 * erode + 1), np.uint8)
-    ma = cv2.erode(mask_a.astype(np.uint8), ker) > 0 if erode > 0 else mask_a.astype(bool)
-    mb = cv2.erode(mask_b.astype(np.uint8), ker) > 0 if erode > 0 else mask_b.astype(bool)
-    ma &= valid_depth(depth_a)
+
+    def eroded(m: np.ndarray) -> np.ndarray:
+        return cv2.erode(m.astype(np.uint8), ker) > 0 if erode > 0 else m.astype(bool)
+
+    ma, mb = eroded(mask_a), eroded(mask_b)
+    vd_a = valid_depth(depth_a)
+    ma &= vd_a
     M = np.asarray(T_b_a, dtype=np.float64).copy()
     if ma.sum() < 6 or mb.sum() < 6:
         return DirectRefinement(M, int(ma.sum()), 0, 0, 1.0, 0.0)
@@ -191,9 +195,8 @@ def refine_motion_direct(
     n_obj = len(va)
     sa, sb = ma, np.zeros_like(mb)
     if support_a is not None and support_b is not None and support_weight > 0:
-        sa = (cv2.erode(support_a.astype(np.uint8), ker) > 0 if erode > 0 else support_a.astype(bool)) & ~ma
-        sa &= valid_depth(depth_a)
-        sb = (cv2.erode(support_b.astype(np.uint8), ker) > 0 if erode > 0 else support_b.astype(bool)) & ~mb
+        sa = eroded(support_a) & ~ma & vd_a
+        sb = eroded(support_b) & ~mb
         vs, us = np.nonzero(sa)
         if max_pixels is not None and len(vs) > max_pixels:
             keep = np.sort(rng.choice(len(vs), size=max_pixels, replace=False))
