@@ -53,7 +53,6 @@ class TableView:
             origin (3,) the foot of the camera centre on the plane: ``q = E^T (p - origin)``.
         gray, highpass: (H, W) float32 grey levels and their difference of Gaussians (illumination-robust).
         segments: the segments standing on the table (live view only; empty for a demo view).
-        lookup: (H * W, 3) float32 rows (depth, grey, high-pass) per pixel ``v * W + u`` (one gather per query).
         models: demo object models built on this view, per mask (:func:`view_model`; not part of equality).
     """
 
@@ -66,7 +65,6 @@ class TableView:
     gray: np.ndarray
     highpass: np.ndarray
     segments: list[Segment]
-    lookup: np.ndarray
     models: dict[tuple[Any, ...], tuple[_Model | None, Mapping[str, Any]]] = field(
         default_factory=dict, repr=False, compare=False
     )
@@ -80,9 +78,15 @@ class TableView:
 
     @functools.cached_property
     def lookup_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``lookup``'s three columns as contiguous (H * W,) float32 arrays (depth, grey, high-pass)."""
-        planes = np.ascontiguousarray(self.lookup.T)
-        return planes[0], planes[1], planes[2]
+        """(depth, grey, high-pass) as contiguous (H * W,) float32 arrays, pixel ``v * W + u``: the local
+        search's gathers (views of ``depth``, ``gray``, ``highpass`` where those are contiguous)."""
+        d, g, hp = (np.ascontiguousarray(a, dtype=np.float32).ravel() for a in (self.depth, self.gray, self.highpass))
+        return d, g, hp
+
+    @functools.cached_property
+    def lookup(self) -> np.ndarray:
+        """(H * W, 3) float32 rows (depth, grey, high-pass) per pixel ``v * W + u`` (one gather per query)."""
+        return np.stack(self.lookup_planes, axis=-1)
 
     @functools.cached_property
     def hsv(self) -> np.ndarray:
@@ -142,9 +146,7 @@ def prepare_view(
         plane, segs = fit_table_plane(d, K, config.tabletop), []
     E, origin = _plane_frame(plane)
     gray = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
-    hp = _highpass(gray)
-    lookup = np.stack([d, gray, hp], axis=-1).reshape(-1, 3).astype(np.float32)
-    return TableView(np.asarray(rgb), d, K, plane, E, origin, gray, hp, segs, lookup)
+    return TableView(np.asarray(rgb), d, K, plane, E, origin, gray, _highpass(gray), segs)
 
 
 def _digest(*arrays: np.ndarray) -> bytes:

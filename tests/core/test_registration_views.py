@@ -104,3 +104,5 @@ def test_lookup_planes_are_the_lookup_columns(seq: SyntheticSequence) -> None:
     assert all(p.flags.c_contiguous and p.dtype == np.float32 for p in planes) and v.lookup_planes is planes
     for i in range(3):
         np.testing.assert_array_equal(planes[i], v.lookup[:, i])
+    # per pixel v * W + u: the view's depth, grey level and high-pass
+    np.testing.assert_array_equal(v.lookup, np.stack([v.depth, v.gray, v.highpass], axis=-1).reshape(-1, 3))
