@@ -375,13 +375,13 @@ def register_on_table(
         n_hyp += len(y0)
         region = tgt[tgt[:, 2] > cfg.table_clearance + 0.004][: cfg.coverage_points]
         region_cam = np.einsum("ij,nj->ni", live.E, region) + live.origin
-        seen: set[tuple[int, int, int]] = set()
+        seen: set[tuple[int, ...]] = set()
         keep = []
         for i, (y, s) in enumerate(zip(yaw_r, shift_r, strict=True)):
             key = _pose_key(float(y), s)
             if key in seen:  # hypotheses that converged to the same pose are scored once
                 continue
-            seen.add(key)  # type: ignore[arg-type]
+            seen.add(key)
             keep.append(i)
         Ts = np.stack([_camera_transform(demo, live, float(yaw_r[i]), shift_r[i]) for i in keep])
         for i, sc in zip(keep, _score_batch(model, live, Ts, yaw_r[keep], region_cam, pairs, cfg), strict=True):
