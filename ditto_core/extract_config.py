@@ -44,6 +44,10 @@ class ExtractConfig:
     crop_margin_tight: int = 16
     crop_target: int = 128
     max_upscale: int = 4
+    # A large object's tight crop (half box side > this, pixels) is the union of a's box and b's re-centred box
+    # widened by max(crop_margin_tight, this) instead of half the box: less flow work on big objects (cabinet
+    # door, drawer, cup); None = always half the box.
+    crop_context_cap: int | None = 48
     # A step that fails or is weak is re-estimated through the recording's intermediate frames (split in two,
     # recursively, down to consecutive frames): fast motions and momentary occlusions between sampled frames.
     subdivide: bool = True
@@ -126,6 +130,8 @@ class ExtractConfig:
             raise InvalidConfig(f"on_failure must be 'raise' or 'identity', got {self.on_failure!r}")
         if self.crop_margin is not None and self.crop_margin < 0:
             raise InvalidConfig(f"crop_margin must be None or >= 0 pixels, got {self.crop_margin!r}")
+        if self.crop_context_cap is not None and self.crop_context_cap < 0:
+            raise InvalidConfig(f"crop_context_cap must be None or >= 0 pixels, got {self.crop_context_cap!r}")
         if self.crop_margin_tight < 0 or self.crop_target < 0:
             raise InvalidConfig("crop_margin_tight and crop_target must be >= 0 pixels")
         if self.refine_min_pixels < 0 or not (self.refine_max_rotation > 0 and self.refine_max_translation > 0):

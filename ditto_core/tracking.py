@@ -106,20 +106,42 @@ def _centroid(mask: np.ndarray) -> tuple[float, float]:
     return (int(us.sum()) + n * x0) / n, (int(vs.sum()) + n * y0) / n
 
 
+# A capped crop (``context_cap``) replaces the usual one only when it has at most this share of its pixels.
+_CAP_AREA = 0.75
+
+
 def _tight_crops(
-    mask_a: np.ndarray, mask_b: np.ndarray, margin: int, target: int, max_upscale: int
+    mask_a: np.ndarray,
+    mask_b: np.ndarray,
+    margin: int,
+    target: int,
+    max_upscale: int,
+    context_cap: int | None = None,
 ) -> tuple[tuple[int, int, int, int], tuple[int, int], int]:
     """a's crop box (x0, y0, x1, y1) around its mask (its box plus max(margin, half the box side)), b's crop
-    origin (same size, centred on b's mask by the mask-centroid shift) and the integer upscaling factor."""
+    origin (same size, centred on b's mask by the mask-centroid shift) and the integer upscaling factor.
+
+    With ``context_cap`` (pixels) and a box whose half side exceeds it, the crop is instead the union of a's box
+    and b's box moved back by the centroid shift, widened by max(margin, context_cap): after re-centring only
+    the residual motion and the change of the silhouette (b's box) need room, not half of a large box. It is
+    used only when it has at most ``_CAP_AREA`` of the usual crop's pixels."""
     h, w = mask_a.shape
     (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
+    dx, dy = round(ub - ua), round(vb - va)
     ax0, ay0, ax1, ay1 = mask_bounds(mask_a) or (0, 0, 1, 1)
     bw, bh = ax1 - ax0, ay1 - ay0
     m = max(int(margin), max(bw, bh) // 2)
-    x0, y0 = max(0, ax0 - m), max(0, ay0 - m)
-    x1, y1 = min(w, ax1 + m), min(h, ay1 + m)
-    bx = int(np.clip(x0 + round(ub - ua), 0, w - (x1 - x0)))
-    by = int(np.clip(y0 + round(vb - va), 0, h - (y1 - y0)))
+    x0, y0, x1, y1 = max(0, ax0 - m), max(0, ay0 - m), min(w, ax1 + m), min(h, ay1 + m)
+    if context_cap is not None and m > max(int(margin), int(context_cap)):
+        c = max(int(margin), int(context_cap))
+        bx0, by0, bx1, by1 = mask_bounds(mask_b) or (ax0 + dx, ay0 + dy, ax1 + dx, ay1 + dy)
+        ux0, uy0 = max(0, min(ax0, bx0 - dx) - c), max(0, min(ay0, by0 - dy) - c)
+        ux1, uy1 = min(w, max(ax1, bx1 - dx) + c), min(h, max(ay1, by1 - dy) + c)
+        # only where it saves: a crop a few pixels off the usual one changes nothing but DIS's grid alignment
+        if (ux1 - ux0) * (uy1 - uy0) <= _CAP_AREA * (x1 - x0) * (y1 - y0):
+            x0, y0, x1, y1 = ux0, uy0, ux1, uy1
+    bx = int(np.clip(x0 + dx, 0, w - (x1 - x0)))
+    by = int(np.clip(y0 + dy, 0, h - (y1 - y0)))
     scale = int(np.clip(np.ceil(target / max(bw, bh)), 1, max(1, max_upscale))) if target > 0 else 1
     return (x0, y0, x1, y1), (bx, by), scale
 
@@ -133,6 +155,7 @@ def _correspond_tight(
     margin: int,
     target: int,
     max_upscale: int,
+    context_cap: int | None = None,
 ) -> Correspondences:
     """Correspondences on tight, re-centred, upscaled crops of the images, filled outside the masks with the
     object's mean colour (:func:`fill_outside`; full-image pixels).
@@ -141,7 +164,7 @@ def _correspond_tight(
     (one per original pixel, so inlier counts stay comparable); their positions are mapped back exactly."""
     import cv2
 
-    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale)
+    (x0, y0, x1, y1), (bx, by), s = _tight_crops(mask_a, mask_b, margin, target, max_upscale, context_cap)
     cw, ch = x1 - x0, y1 - y0
     M = mask_a[y0:y1, x0:x1]
     # filled outside the masks with the object's mean colour: on the crops only (the same pixels as filling
@@ -212,6 +235,7 @@ def estimate_motion(
     tight_margin: int | None = None,
     crop_target: int = 0,
     max_upscale: int = 1,
+    context_cap: int | None = None,
     seed: int = 0,
 ) -> tuple[RigidFit, int, dict[str, float], np.ndarray]:
     """The rigid motion of the masked object from image a to image b (both camera frames).
@@ -221,7 +245,7 @@ def estimate_motion(
     centred on b's mask (same size as a's crop around a's mask). With ``mask_b`` and ``tight_margin`` the
     crops are tight instead (box + max(tight_margin, half the box)) and
     upscaled by an integer factor until the object's box side reaches ``crop_target`` pixels (at most
-    ``max_upscale``).
+    ``max_upscale``); ``context_cap`` bounds that margin on large boxes (see :func:`_tight_crops`).
 
     Returns:
         (fit, number of lifted pairs, timings {"correspondences", "fit"} in seconds, (N, 2) inlier pixels in b).
@@ -234,7 +258,9 @@ def estimate_motion(
     use_b = mask_b is not None and mask_b.shape == rgb_b.shape[:2] and bool(mask_b.any())
     if use_b and tight_margin is not None and rgb_a.shape == rgb_b.shape:
         assert mask_b is not None
-        corr = _correspond_tight(method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale)
+        corr = _correspond_tight(
+            method, rgb_a, mask_a, rgb_b, mask_b, tight_margin, crop_target, max_upscale, context_cap
+        )
     else:
         if use_b:
             assert mask_b is not None

@@ -229,6 +229,7 @@ def extract_trajectory(
                 tight_margin=cfg.crop_margin_tight if cfg.crop_margin is not None else None,
                 crop_target=cfg.crop_target,
                 max_upscale=cfg.max_upscale,
+                context_cap=cfg.crop_context_cap,
                 seed=seed,
             )  # fmt: skip
         except TrackingFailed as exc:
