@@ -108,6 +108,8 @@ def _centroid(mask: np.ndarray) -> tuple[float, float]:
 
 # A capped crop (``context_cap``) replaces the usual one only when it has at most this share of its pixels.
 _CAP_AREA = 0.75
+# The upscaling factor is lowered by one when the box side then still reaches this share of ``target``.
+_TARGET_SLACK = 0.8
 
 
 def _tight_crops(
@@ -143,6 +145,9 @@ def _tight_crops(
     bx = int(np.clip(x0 + dx, 0, w - (x1 - x0)))
     by = int(np.clip(y0 + dy, 0, h - (y1 - y0)))
     scale = int(np.clip(np.ceil(target / max(bw, bh)), 1, max(1, max_upscale))) if target > 0 else 1
+    # one factor less when that already reaches _TARGET_SLACK of the target: a 115 px box is not doubled for 128
+    if scale > 1 and (scale - 1) * max(bw, bh) >= _TARGET_SLACK * target:
+        scale -= 1
     return (x0, y0, x1, y1), (bx, by), scale
 
 
