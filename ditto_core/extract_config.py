@@ -38,15 +38,17 @@ class ExtractConfig:
     crop_margin: int | None = 96
     # With object masks on both frames (mask_images), the crops are tight instead: the object box plus
     # max(crop_margin_tight, half the box) pixels, b's crop centred on b's mask, and a small object is upscaled
-    # by an integer factor (at most max_upscale) until its box side reaches crop_target pixels. DIS works on
+    # by an integer factor (at most max_upscale) until its box side reaches crop_target pixels (one factor less
+    # when that already gives 80 % of it, tracking._TARGET_SLACK). DIS works on
     # 8-12 px patches at half resolution: on the rendered benchmark at 320x240 (objects of 25-40 px) the plain
     # 96 px margin left fast steps with no consistent flow at all ("0 correspondences").
     crop_margin_tight: int = 16
     crop_target: int = 128
     max_upscale: int = 4
     # A large object's tight crop (half box side > this, pixels) is the union of a's box and b's re-centred box
-    # widened by max(crop_margin_tight, this) instead of half the box: less flow work on big objects (cabinet
-    # door, drawer, cup); None = always half the box.
+    # widened by max(crop_margin_tight, this) instead of half the box, when that has at most 75 % of the usual
+    # crop's pixels (tracking._CAP_AREA): less flow work on big objects (cabinet door, drawer, the upright paper
+    # roll); None = always half the box.
     crop_context_cap: int | None = 48
     # A step that fails or is weak is re-estimated through the recording's intermediate frames (split in two,
     # recursively, down to consecutive frames): fast motions and momentary occlusions between sampled frames.
