@@ -106,6 +106,20 @@ def _centroid(mask: np.ndarray) -> tuple[float, float]:
     return (int(us.sum()) + n * x0) / n, (int(vs.sum()) + n * y0) / n
 
 
+def _centroid_shift(mask_a: np.ndarray, mask_b: np.ndarray) -> tuple[int, int]:
+    """The rounded (du, dv) pixel shift from a's mask centroid to b's (both non-empty (H, W) bool masks)."""
+    (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
+    return round(ub - ua), round(vb - va)
+
+
+def _shifted_origin(box: tuple[int, int, int, int], shift: tuple[int, int], shape: tuple[int, ...]) -> tuple[int, int]:
+    """Origin (x, y) of ``box`` (x0, y0, x1, y1) moved by ``shift`` (du, dv) and clipped so that a window of the
+    box's size stays inside an image of ``shape`` (H, W, ...)."""
+    x0, y0, x1, y1 = box
+    h, w = shape[:2]
+    return int(np.clip(x0 + shift[0], 0, w - (x1 - x0))), int(np.clip(y0 + shift[1], 0, h - (y1 - y0)))
+
+
 # A capped crop (``context_cap``) replaces the usual one only when it has at most this share of its pixels.
 _CAP_AREA = 0.75
 # The upscaling factor is lowered by one when the box side then still reaches this share of ``target``.
@@ -128,8 +142,7 @@ def _tight_crops(
     the residual motion and the change of the silhouette (b's box) need room, not half of a large box. It is
     used only when it has at most ``_CAP_AREA`` of the usual crop's pixels."""
     h, w = mask_a.shape
-    (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
-    dx, dy = round(ub - ua), round(vb - va)
+    dx, dy = _centroid_shift(mask_a, mask_b)
     ax0, ay0, ax1, ay1 = mask_bounds(mask_a) or (0, 0, 1, 1)
     bw, bh = ax1 - ax0, ay1 - ay0
     m = max(int(margin), max(bw, bh) // 2)
@@ -142,8 +155,7 @@ def _tight_crops(
         # only where it saves: a crop a few pixels off the usual one changes nothing but DIS's grid alignment
         if (ux1 - ux0) * (uy1 - uy0) <= _CAP_AREA * (x1 - x0) * (y1 - y0):
             x0, y0, x1, y1 = ux0, uy0, ux1, uy1
-    bx = int(np.clip(x0 + dx, 0, w - (x1 - x0)))
-    by = int(np.clip(y0 + dy, 0, h - (y1 - y0)))
+    bx, by = _shifted_origin((x0, y0, x1, y1), (dx, dy), mask_a.shape)
     scale = int(np.clip(np.ceil(target / max(bw, bh)), 1, max(1, max_upscale))) if target > 0 else 1
     # one factor less when that already reaches _TARGET_SLACK of the target: a 115 px box is not doubled for 128
     if scale > 1 and (scale - 1) * max(bw, bh) >= _TARGET_SLACK * target:
@@ -210,10 +222,7 @@ def _correspond_crop(
     if mask_b is not None:
         # Centre b's window on b's mask so that large motions between sampled frames (100+ px on the
         # benchmark) become small residual flow: a re-detection crop, as the paper does with CNOS.
-        (ua, va), (ub, vb) = _centroid(mask_a), _centroid(mask_b)
-        h, w = mask_b.shape
-        bx = int(np.clip(x0 + round(ub - ua), 0, w - (x1 - x0)))
-        by = int(np.clip(y0 + round(vb - va), 0, h - (y1 - y0)))
+        bx, by = _shifted_origin((x0, y0, x1, y1), _centroid_shift(mask_a, mask_b), mask_b.shape)
     corr = method(rgb_a[y0:y1, x0:x1], rgb_b[by : by + (y1 - y0), bx : bx + (x1 - x0)], mask_a[y0:y1, x0:x1])
     return Correspondences(
         corr.points_a + np.array([x0, y0], dtype=np.float64),
