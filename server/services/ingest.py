@@ -34,7 +34,7 @@ from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource,
 __all__ = [
     "EncodedRecording",
     "encode_recording",
-    "load_upload",
+    "opened_upload",
     "import_recording",
     "import_upload",
     "import_live_upload",
@@ -146,34 +146,40 @@ def encode_recording(
     return out
 
 
-def load_upload(upload: SavedUpload, *, settings: Settings, workdir: Path) -> Recording:
-    """Unpack (zip) or open (npz) a saved upload with :func:`ditto_core.io.load_recording`."""
+@contextmanager
+def opened_upload(upload: SavedUpload, *, settings: Settings) -> Iterator[Recording]:
+    """Unpack (zip) or open (npz) a saved upload with :func:`ditto_core.io.load_recording`, for one ``with``.
+
+    Every typed error raised inside the block -- the loader's, and those of frames read lazily while they
+    are stored -- names the upload (``ep.zip/depth/00002.npy``) instead of the private temp path, keeping
+    its type. The upload and the temp files are removed when the block ends, however it ends.
+    """
     from ditto_core.io import load_recording
 
-    kind = classify_upload(upload)
     label = upload.filename or "upload"
-    if kind == "npz":
-        check_zip(upload.path, settings=settings, label=label).close()  # npz is a zip: same bomb checks
-        target = workdir / "recording.npz"
-        upload.path.replace(target)
-        try:
-            return load_recording(target)
-        except DittoError as exc:
-            raise InvalidRecording(str(exc).replace(str(target), label)) from None
-    extracted = workdir / "episode"
-    extracted.mkdir()
-    safe_extract(upload.path, extracted, settings=settings, label=label)
-    upload.cleanup()
-    root = episode_root(extracted)
+    workdir = make_workdir(settings)
+    stand_in = workdir  # the temp path that stands for the upload in messages
     try:
-        return load_recording(root)
-    except DittoError as exc:
-        raise InvalidRecording(_relabel(str(exc), root, label)) from None
-
-
-def _relabel(msg: str, root: Path, label: str) -> str:
-    """Replace private temp paths in a core message by the upload's name."""
-    return msg.replace(str(root), label)
+        try:
+            if classify_upload(upload) == "npz":
+                check_zip(upload.path, settings=settings, label=label).close()  # npz is a zip: same bomb checks
+                stand_in = workdir / "recording.npz"
+                upload.path.replace(stand_in)
+            else:
+                extracted = workdir / "episode"
+                extracted.mkdir()
+                safe_extract(upload.path, extracted, settings=settings, label=label)
+                upload.cleanup()
+                stand_in = episode_root(extracted)
+            yield load_recording(stand_in)
+        except DittoError as exc:
+            msg = str(exc)
+            if str(workdir) not in msg:
+                raise
+            raise type(exc)(msg.replace(str(stand_in), label).replace(str(workdir), label)) from None
+    finally:
+        upload.cleanup()
+        remove_tree(workdir)
 
 
 def import_recording(
@@ -222,25 +228,15 @@ def import_recording(
 
 def import_upload(upload: SavedUpload, *, db: Database, blobs: BlobStore, settings: Settings) -> int:
     """An uploaded .zip/.npz -> a new demo id. Nothing is left behind when it fails."""
-    workdir = make_workdir(settings)
-    try:
-        rec = load_upload(upload, settings=settings, workdir=workdir)
+    with opened_upload(upload, settings=settings) as rec:
         name = Path(upload.filename or "demo").stem or "demo"
         return import_recording(rec, db=db, blobs=blobs, settings=settings, name=name)
-    finally:
-        upload.cleanup()
-        remove_tree(workdir)
 
 
 def import_live_upload(upload: SavedUpload, *, db: Database, blobs: BlobStore, settings: Settings) -> int:
     """An uploaded live observation -> a LiveScene id (its first frame is stored)."""
-    workdir = make_workdir(settings)
-    try:
-        rec = load_upload(upload, settings=settings, workdir=workdir)
+    with opened_upload(upload, settings=settings) as rec:
         return store_live(rec, db=db, blobs=blobs, settings=settings, name=Path(upload.filename or "live").stem)
-    finally:
-        upload.cleanup()
-        remove_tree(workdir)
 
 
 def store_live(

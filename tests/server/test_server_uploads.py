@@ -240,3 +240,22 @@ def test_live_upload(client: TestClient, episodes: Episodes) -> None:
     r = client.post("/api/v1/live", content=b"x", headers={"content-type": "text/plain"})
     assert r.status_code == 415
     assert r.json()["detail"].startswith("expected multipart/form-data (an uploaded observation) or application/json")
+
+
+@pytest.mark.parametrize("damage", ["depth size", "rgb bytes"])
+def test_a_damaged_later_frame_is_refused_by_the_upload_name(
+    client: TestClient, settings: Settings, episodes: Episodes, damage: str
+) -> None:
+    """Frames after the first are read lazily while storing: their errors must name the upload too."""
+    ep = episodes.ditto(f"late_{damage.replace(' ', '_')}")
+    if damage == "depth size":
+        np.save(ep / "depth" / "00002.npy", np.ones((H // 2, W // 2, 1), np.float32))
+        detail = "late.zip/depth/00002.npy: size mismatch"
+    else:
+        (ep / "rgb" / "00002.png").write_bytes(b"not a png")
+        detail = "late.zip/rgb/00002.png: unreadable image"
+    r = upload(client, "late.zip", episodes.zip(ep, wrap=False))
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"].startswith(detail), r.json()
+    assert str(settings.data_dir.resolve()) not in r.json()["detail"]
+    assert_nothing_stored(client, settings)
