@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from storage.models import JobKind, JobStatus
 
@@ -106,7 +106,14 @@ class BoxPrompt(BaseModel):
     model_config = ConfigDict(extra="forbid")
     frame: int = Field(ge=0, le=2**62)
     kind: Literal["object", "secondary"] = "object"
-    box: list[float] = Field(min_length=4, max_length=4, description="x0, y0, x1, y1 pixels")
+    box: list[float] = Field(min_length=4, max_length=4, description="x0, y0, x1, y1 pixels (corners in any order)")
+
+    @field_validator("box")
+    @classmethod
+    def _ordered(cls, box: list[float]) -> list[float]:
+        """Corners in any order (a drag up-left) -> (min x, min y, max x, max y), as ``ditto segment --box``."""
+        x0, y0, x1, y1 = box
+        return [min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)]
 
 
 class SegmentRequest(BaseModel):

@@ -416,6 +416,37 @@ def test_point_prompt_on_the_large_view_resegments_that_frame(page: Page, live_s
     assert {m["source"] for m in frames[frame + 1]["masks"]} == {"imported"}
 
 
+
+def test_a_click_on_the_large_views_last_pixel_is_a_prompt_on_the_image(page: Page, live_server: LiveServer) -> None:
+    """The view's outer edge maps to the last pixel (w - 1, h - 1): the server accepts it (it refuses
+    points off the image with 422, which the page would show in its error banner)."""
+    require(live_server, "demo")
+    demo = live_server.state["demo"]
+    frame = 1
+    open_demo(page, live_server)
+    page.locator(".frame-info", has_text="masks:").wait_for()
+    tile(page, frame).click()
+    page.select_option("[data-testid=prompt-kind]", "object")
+    # A right-click (negative prompt) exactly on the bottom-right corner of the view.
+    page.locator("[data-testid=large-view]").evaluate(
+        "(el) => { const r = el.getBoundingClientRect();"
+        " el.dispatchEvent(new MouseEvent('contextmenu', {clientX: r.right, clientY: r.bottom, bubbles: true,"
+        " cancelable: true})); }"
+    )
+    page.wait_for_function(
+        "() => ['succeeded', 'failed'].includes("
+        "document.querySelector('[data-testid=segment-progress]').dataset.status)"
+        " || !document.getElementById('error-banner').hidden",
+        timeout=120_000,
+    )
+    assert page.locator("#error-banner").is_hidden(), banner(page)
+    job = api_get(live_server, "jobs?kind=segment")[0]  # newest first
+    assert job["status"] == "succeeded", job
+    h, w = _mask_png(live_server, demo, frame, "object").shape
+    (point,) = job["params"]["points"]
+    assert (point["frame"], point["x"], point["y"], point["positive"]) == (frame, w - 1, h - 1, False)
+
+
 def test_with_an_api_token_the_page_asks_for_it_and_then_works(
     page: Page, console: ConsoleLog, demo_zip: Path, tmp_path: Path
 ) -> None:

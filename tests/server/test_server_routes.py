@@ -171,6 +171,33 @@ def test_job_starting_routes_answer_202(client: TestClient, demo: dict) -> None:
     assert [j["kind"] for j in client.get("/api/v1/jobs", params={"kind": "segment"}).json()] == ["segment"]
 
 
+
+@pytest.mark.parametrize(
+    ("body", "detail"),
+    [
+        ({"points": [{"frame": 0, "x": 32, "y": 4}]}, "point (32, 4) on frame 0 is outside the 32x24 image"),
+        ({"points": [{"frame": 1, "x": 3, "y": 9999}]}, "point (3, 9999) on frame 1 is outside the 32x24 image"),
+        (
+            {"boxes": [{"frame": 0, "box": [40, 30, 50, 35]}]},
+            "box (40, 30, 50, 35) on frame 0 does not overlap the 32x24 image",
+        ),
+        ({"boxes": [{"frame": 0, "box": [5, 5, 5, 9]}]}, "box (5, 5, 5, 9) on frame 0 is empty"),
+        ({"frames": [0, 4]}, "frames [4] requested, but demo {did} has frames 0..3"),
+    ],
+)
+def test_segment_request_outside_the_demo_is_refused(client: TestClient, demo: dict, body: dict, detail: str) -> None:
+    """Prompts off the image and frames past the end are the request's fault: 422 at once, no job."""
+    did = demo["id"]
+    r = client.post(f"/api/v1/demos/{did}/segment", json=body)
+    assert (r.status_code, r.json()["detail"]) == (422, detail.format(did=did))
+    assert client.get("/api/v1/jobs").json() == []
+
+
+def test_segment_box_corners_are_ordered(client: TestClient, demo: dict) -> None:
+    r = client.post(f"/api/v1/demos/{demo['id']}/segment", json={"boxes": [{"frame": 0, "box": [20, 15, 2, 3]}]})
+    assert r.status_code == 202 and r.json()["params"]["boxes"][0]["box"] == [2.0, 3.0, 20.0, 15.0]
+
+
 def test_health_viewer_openapi_cors(client: TestClient) -> None:
     r = client.get("/healthz")
     assert r.status_code == 200

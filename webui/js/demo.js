@@ -234,28 +234,22 @@ export async function renderDemoPage(root, crumbs, demoId) {
     }
   }
 
-  canvas.addEventListener("click", (ev) => {
+  // A click -> a prompt at that image pixel; the canvas' outer edge maps to the last pixel, not past
+  // it (the server refuses points off the image).
+  function addPrompt(ev, positive) {
     const r = canvas.getBoundingClientRect();
-    const x = ((ev.clientX - r.left) / r.width) * canvas.width;
-    const y = ((ev.clientY - r.top) / r.height) * canvas.height;
-    const positive = ev.shiftKey ? !state.positive : state.positive;
+    const at = (client, origin, size, pixels) => Math.min(pixels - 1, Math.max(0, ((client - origin) / size) * pixels));
+    const x = at(ev.clientX, r.left, r.width, canvas.width);
+    const y = at(ev.clientY, r.top, r.height, canvas.height);
     state.prompts.push({ frame: state.current, kind: state.promptKind, x, y, positive });
     drawLarge();
     resegment();
-  });
+  }
+  canvas.addEventListener("click", (ev) => addPrompt(ev, ev.shiftKey ? !state.positive : state.positive));
   canvas.addEventListener("contextmenu", (ev) => {
     // Right-click: a negative prompt.
     ev.preventDefault();
-    const r = canvas.getBoundingClientRect();
-    state.prompts.push({
-      frame: state.current,
-      kind: state.promptKind,
-      x: ((ev.clientX - r.left) / r.width) * canvas.width,
-      y: ((ev.clientY - r.top) / r.height) * canvas.height,
-      positive: false,
-    });
-    drawLarge();
-    resegment();
+    addPrompt(ev, false);
   });
 
   const prevBtn = h("button", { type: "button", class: "ghost", title: "Previous frame (←)", onclick: () => select(state.current - 1) }, "◀");

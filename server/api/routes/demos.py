@@ -143,10 +143,7 @@ def delete_mask(demo_id: Id, index: Index, kind: str, session: SessionDep) -> Re
 
 @router.post("/{demo_id}/segment", status_code=status.HTTP_202_ACCEPTED, response_model=schemas.JobPublic)
 def segment(demo_id: Id, body: schemas.SegmentRequest, session: SessionDep, backend: BackendDep) -> schemas.JobPublic:
-    demo = svc.get_demo(session, demo_id)
-    for frame in [p.frame for p in body.points] + [b.frame for b in body.boxes]:
-        if frame >= demo.num_frames:
-            raise RequestInvalid(f"prompt on frame {frame}, but demo {demo_id} has frames 0..{demo.num_frames - 1}")
+    svc.check_segment_request(svc.get_demo(session, demo_id), body)
     params = {"demo_id": demo_id, **body.model_dump(mode="json")}
     return jobs_svc.job_public(jobs_svc.create_job(session, backend=backend, kind=JobKind.SEGMENT, params=params))
 
