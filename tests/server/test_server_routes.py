@@ -193,6 +193,17 @@ def test_segment_request_outside_the_demo_is_refused(client: TestClient, demo: d
     assert client.get("/api/v1/jobs").json() == []
 
 
+
+def test_live_json_validation_errors_look_like_every_other_bodys(client: TestClient, demo: dict) -> None:
+    """``POST /live`` parses its JSON body itself: its 422 list must match FastAPI's (loc from "body")."""
+    r = client.post("/api/v1/live", json={"task": "coke_tray", "width": 5})
+    assert r.status_code == 422
+    (err,) = r.json()["detail"]
+    assert (err["loc"], err["type"], "url" in err) == (["body", "width"], "greater_than_equal", False)
+    ref = client.post(f"/api/v1/demos/{demo['id']}/extract", json={"method": 5}).json()["detail"][0]
+    assert ref["loc"][0] == "body" and set(err) == set(ref) | {"ctx"}
+
+
 def test_segment_box_corners_are_ordered(client: TestClient, demo: dict) -> None:
     r = client.post(f"/api/v1/demos/{demo['id']}/segment", json={"boxes": [{"frame": 0, "box": [20, 15, 2, 3]}]})
     assert r.status_code == 202 and r.json()["params"]["boxes"][0]["box"] == [2.0, 3.0, 20.0, 15.0]

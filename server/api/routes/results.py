@@ -60,7 +60,8 @@ async def create_live(request: Request, state: StateDep) -> schemas.LivePublic |
         try:
             spec = schemas.LiveCreate.model_validate_json(body or b"null")
         except ValidationError as exc:
-            raise RequestValidationError(json.loads(exc.json())) from None
+            errors = json.loads(exc.json(include_url=False))  # as FastAPI reports a body it parsed itself
+            raise RequestValidationError([{**e, "loc": ["body", *e["loc"]]} for e in errors]) from None
 
         def _start() -> schemas.JobPublic:
             with state.db.write() as s:
