@@ -6,10 +6,11 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import schemas
+from server.errors import Conflict
 from server.jobs.base import JobBackend
 from server.services.jobs import create_job
 from server.services.lookup import get_or_404
-from storage.models import Job, JobKind, LiveScene, Run, Trajectory, WarpResult
+from storage.models import Job, JobKind, LiveScene, LiveSource, Run, Trajectory, WarpResult
 
 __all__ = [
     "get_trajectory",
@@ -29,6 +30,14 @@ __all__ = [
 ]
 
 API = "/api/v1"
+
+
+def not_simulated(warp_id: int) -> str:
+    """Why a run on warp ``warp_id`` cannot go: its live view is not a simulated scene."""
+    return (
+        f"warp result {warp_id} is on an uploaded live observation; running on the simulated Panda "
+        "needs a simulated live scene (POST /api/v1/live with a task and seed)"
+    )
 
 
 def get_trajectory(session: Session, traj_id: int) -> Trajectory:
@@ -105,7 +114,11 @@ def start_warp(session: Session, traj_id: int, body: schemas.WarpRequest, *, bac
 
 
 def start_run(session: Session, body: schemas.RunCreate, *, backend: JobBackend) -> Job:
-    get_warp(session, body.warp_id)
+    """A run job; refused (409) when the warp is on an uploaded live view: the robot runs in simulation."""
+    warp = get_warp(session, body.warp_id)
+    live = session.get(LiveScene, warp.live_id)
+    if live is None or live.source != LiveSource.SIMULATED.value or not live.task:
+        raise Conflict(not_simulated(body.warp_id))
     return create_job(session, backend=backend, kind=JobKind.RUN, params=body.model_dump(mode="json"))
 
 

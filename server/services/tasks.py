@@ -25,6 +25,7 @@ from server.jobs.runner import Progress, WorkerContext
 from server.services import media
 from server.services.ingest import import_recording, store_live
 from server.services.recordings import bad_frames, demo_recording, live_recording
+from server.services.results import not_simulated
 from storage.blobs import NewBlobs
 from storage.gc import schedule_gc
 from storage.models import Demo, Frame, LiveScene, LiveSource, Mask, MaskSource, Run, Trajectory, WarpResult, utcnow
@@ -364,10 +365,7 @@ def run_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], progres
             raise DittoError(f"warp result {warp_id} was deleted")
         live = s.get(LiveScene, warp.live_id)
         if live is None or live.source != LiveSource.SIMULATED.value or not live.task:
-            raise DittoError(
-                f"warp result {warp_id} is on an uploaded live observation; running on the simulated Panda "
-                "needs a simulated live scene (POST /api/v1/live with a task and seed)"
-            )
+            raise DittoError(not_simulated(warp_id))  # start_run refuses it; a job queued directly lands here
         warped = WarpedDocument.model_validate(warp.document)
         state = dict(live.state or {})
         # The demonstration's start frame and object mask tell the live object from what touches it

@@ -78,10 +78,12 @@ def test_extract_segment_warp_run_through_the_api(client: TestClient, synthetic:
     wdoc = WarpedDocument.model_validate(warp["document"])
     assert len(wdoc.frames) == 11 and warp["live_id"] == live["id"]
 
-    # a run needs a simulated live scene: on an uploaded one it fails with the reason
-    job = wait(client, client.post("/api/v1/runs", json={"warp_id": warp["id"]}).json())
-    assert job["status"] == "failed"
-    assert job["error"].startswith(f"warp result {warp['id']} is on an uploaded live observation")
+    # a run needs a simulated live scene: on an uploaded one it is refused at once, with the reason
+    n_jobs = len(client.get("/api/v1/jobs").json())
+    r = client.post("/api/v1/runs", json={"warp_id": warp["id"]})
+    assert r.status_code == 409
+    assert r.json()["detail"].startswith(f"warp result {warp['id']} is on an uploaded live observation")
+    assert len(client.get("/api/v1/jobs").json()) == n_jobs
 
     r = client.post("/api/v1/live", json={"task": "coke_tray", "seed": 1, "width": 320, "height": 240})
     assert r.status_code == 202
