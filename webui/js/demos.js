@@ -23,7 +23,7 @@ function demoRow(demo, onDelete) {
     h("td", {}, h("a", { href: `#/demos/${demo.id}` }, demo.name || `demo ${demo.id}`)),
     h("td", {}, demo.task || "–"),
     h("td", { class: "num" }, frameCount(demo)),
-    h("td", {}, demo.t_start ?? "–", " – ", demo.t_stop ?? "–"),
+    h("td", {}, demo.t_start == null && demo.t_stop == null ? "not set" : `${demo.t_start ?? "?"} – ${demo.t_stop ?? "?"}`),
     h("td", { class: "muted" }, demo.created_at ? new Date(demo.created_at).toLocaleString() : ""),
     h("td", {}, del_btn),
   );
