@@ -189,27 +189,33 @@ def _nearest_facing(
     return d.reshape(qx.shape), idx.reshape(qx.shape)
 
 
+def _icp_schedule(cfg: RegistrationConfig) -> tuple[list[float], int]:
+    """The ICP correspondence distance (m) of each of ``cfg.icp_iterations`` iterations -- coarse to fine,
+    ``icp_iterations // len(icp_distances)`` per distance, the rest at the finest -- and how many iterations
+    come before the finest distance."""
+    dists = cfg.icp_distances
+    per = max(1, cfg.icp_iterations // len(dists))
+    stages = [min(it // per, len(dists) - 1) for it in range(cfg.icp_iterations)]
+    return [dists[k] for k in stages], sum(k < len(dists) - 1 for k in stages)
+
+
 def _icp(
     src: np.ndarray, src_n: np.ndarray, eye: np.ndarray, tree: object, tgt: np.ndarray, tgt_n: np.ndarray,
-    yaw: np.ndarray, shift: np.ndarray, cfg: RegistrationConfig, *, iterations: int | None = None,
-    distances: tuple[float, ...] | None = None,
+    yaw: np.ndarray, shift: np.ndarray, cfg: RegistrationConfig, *, schedule: Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Batched 3-DoF (yaw, in-plane shift) point-to-plane ICP of H hypotheses; plane-frame coordinates.
 
     src/src_n: (N, 3) demo points and normals; eye: (3,) the live camera centre; tgt/tgt_n: (M, 3) live points
     and normals; yaw (H,), shift (H, 2). Only demo points facing the live camera under a hypothesis take part
     (the demo saw sides the live camera may not). Every quantity is an (H, N) array (no per-hypothesis Python
-    loop); one KD-tree query per iteration for all hypotheses."""
+    loop); one KD-tree query per iteration for all hypotheses. ``schedule``: the correspondence distance of
+    each iteration (default: :func:`_icp_schedule`'s)."""
     yaw, shift = yaw.astype(np.float64).copy(), shift.astype(np.float64).copy()
     # contiguous coordinate rows (1, N): the same values, faster broadcasting than strided columns
     sx, sy, sz = (np.ascontiguousarray(c)[None] for c in src.T)
     mx, my, mz = (np.ascontiguousarray(c)[None] for c in src_n.T)
     tgtT, tgt_nT = np.ascontiguousarray(tgt.T), np.ascontiguousarray(tgt_n.T)  # (3, M): one row per coordinate
-    dists = distances or cfg.icp_distances
-    n_it = iterations or cfg.icp_iterations
-    per = max(1, n_it // len(dists))
-    for it in range(n_it):
-        dmax = dists[min(it // per, len(dists) - 1)]
+    for dmax in _icp_schedule(cfg)[0] if schedule is None else schedule:
         co, si = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         qx = co * sx - si * sy + shift[:, :1]
         qy = si * sx + co * sy + shift[:, 1:]
@@ -271,20 +277,15 @@ def _staged_icp(
     """:func:`_icp` over ``cfg.icp_distances``, the hypotheses that have converged to the same pose (the same
     :func:`_pose_key`) before the finest distance continued as one: (H,) yaws and (H, 2) shifts, a merged
     hypothesis' result repeated for each of its starts."""
-    dists = cfg.icp_distances
-    per = max(1, cfg.icp_iterations // len(dists))
-    coarse = per * (len(dists) - 1)
-    if len(dists) < 2 or coarse >= cfg.icp_iterations:
-        return _icp(src, src_n, eye, tree, tgt, tgt_n, yaw, shift, cfg)
-    # the same schedule as one _icp call: `per` iterations per coarse distance, the rest at the finest
-    y1, s1 = _icp(src, src_n, eye, tree, tgt, tgt_n, yaw, shift, cfg, iterations=coarse, distances=dists[:-1])
+    schedule, coarse = _icp_schedule(cfg)
+    if coarse == 0 or coarse == len(schedule):
+        return _icp(src, src_n, eye, tree, tgt, tgt_n, yaw, shift, cfg, schedule=schedule)
+    # the same schedule as one _icp call, split where the finest distance begins
+    y1, s1 = _icp(src, src_n, eye, tree, tgt, tgt_n, yaw, shift, cfg, schedule=schedule[:coarse])
     first: dict[tuple[int, ...], int] = {}
     owner = np.array([first.setdefault(_pose_key(float(y), s), i) for i, (y, s) in enumerate(zip(y1, s1, strict=True))])
     uniq = np.unique(owner)
-    y2, s2 = _icp(
-        src, src_n, eye, tree, tgt, tgt_n, y1[uniq], s1[uniq], cfg,
-        iterations=cfg.icp_iterations - coarse, distances=dists[-1:],
-    )  # fmt: skip
+    y2, s2 = _icp(src, src_n, eye, tree, tgt, tgt_n, y1[uniq], s1[uniq], cfg, schedule=schedule[coarse:])
     pos = np.searchsorted(uniq, owner)
     return y2[pos], s2[pos]
 

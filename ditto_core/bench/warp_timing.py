@@ -106,35 +106,6 @@ def load_baseline(checkout: str | Path) -> ModuleType:
             ditto_core.registration = saved["ditto_core.registration"]  # type: ignore[attr-defined]
 
 
-def freeze_table_planes(*namespaces: dict[str, Any]) -> None:
-    """Make the table plane fit a function of its input within this process (for comparing transforms only).
-
-    open3d's RANSAC plane (:func:`ditto_core.segment.tabletop.fit_table_plane`) is not reproducible from call to
-    call even with its seed set (the demo's plane of cleanup_box moves by ~1e-4 in its normal), and a warp's
-    decision between near-equal hypotheses follows it (up to 16 mm between two calls of the same code). With
-    this, every fit of the same depth image returns the first fit's plane, in this tree's modules and the
-    ``namespaces`` (a baseline's module globals) alike; timings taken so exclude the repeated plane fits."""
-    from ditto_core.segment import tabletop
-
-    orig = tabletop.fit_table_plane
-    if getattr(orig, "frozen", False):
-        return
-    memo: dict[tuple[Any, ...], Any] = {}
-
-    def fit(depth: np.ndarray, K: Any, config: Any = None) -> Any:
-        d = np.ascontiguousarray(depth)
-        key = (d.tobytes(), d.shape, tuple(sorted(K.to_dict().items())), config)
-        if key not in memo:
-            memo[key] = orig(depth, K, config)
-        return memo[key]
-
-    fit.frozen = True  # type: ignore[attr-defined]
-    own = [vars(m) for n, m in list(sys.modules.items()) if n.startswith("ditto_core") and m is not None]
-    for ns in [*own, *namespaces]:
-        if ns.get("fit_table_plane") is orig:
-            ns["fit_table_plane"] = fit
-
-
 def _clear_live_feature_cache() -> None:
     from ditto_core.correspondence import xfeat
 
@@ -294,18 +265,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--resolution", default="640x480")
     p.add_argument("--baseline", type=Path, default=None, help="another checkout to A/B against in this process")
     p.add_argument("--json", type=Path, default=None, help="write the per-view rows and the summary here")
-    p.add_argument(
-        "--freeze-planes",
-        action="store_true",
-        help="every fit of the same depth image returns the same table plane (to compare transforms; see "
-        "freeze_table_planes: open3d's RANSAC is not reproducible); the timings then exclude repeated plane fits",
-    )
     args = p.parse_args(argv)
     base = load_baseline(args.baseline) if args.baseline is not None else None
-    if args.freeze_planes:
-        import ditto_core.registration_views  # noqa: F401  (this tree's plane fits, patched below)
-
-        freeze_table_planes(*([] if base is None else [base.prepare_view.__globals__]))
     load0 = list(os.getloadavg())
     t0 = time.strftime("%H:%M:%S", time.gmtime())
     views = time_warps(

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import ditto_core.bench.warp_timing as wt
-from ditto_core.bench.warp_timing import ViewTiming, freeze_table_planes, load_baseline, summarise
+from ditto_core.bench.warp_timing import ViewTiming, load_baseline, summarise
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -76,29 +76,3 @@ def test_baseline_is_loaded_beside_this_tree() -> None:
     assert {n: sys.modules[n] for n in before} == before  # this tree's modules are back in place
     with pytest.raises(FileNotFoundError, match="checkout"):
         load_baseline(ROOT / "docs")
-
-
-def test_frozen_planes_return_the_first_fit(monkeypatch: pytest.MonkeyPatch) -> None:
-    from ditto_core.segment import tabletop
-
-    calls = []
-    orig = tabletop.fit_table_plane
-
-    def counting(depth, K, config=None):  # type: ignore[no-untyped-def]
-        calls.append(1)
-        return ("plane", len(calls))
-
-    counting.__name__ = orig.__name__
-    monkeypatch.setattr(tabletop, "fit_table_plane", counting)
-    ns = {"fit_table_plane": counting}
-
-    class K:
-        @staticmethod
-        def to_dict() -> dict[str, float]:
-            return {"fx": 1.0}
-
-    freeze_table_planes(ns)
-    d = np.ones((4, 4), np.float32)
-    assert tabletop.fit_table_plane(d, K) == ("plane", 1) and tabletop.fit_table_plane(d.copy(), K) == ("plane", 1)
-    assert ns["fit_table_plane"](d, K) == ("plane", 1) and len(calls) == 1
-    assert tabletop.fit_table_plane(d * 2, K) == ("plane", 2)

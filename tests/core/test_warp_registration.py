@@ -169,6 +169,43 @@ def test_batched_icp_recovers_yaw_and_shift() -> None:
         assert abs(y - yaw_true) < 2e-3 and np.linalg.norm(s - shift_true) < 1e-3, (y, s)
 
 
+
+@pytest.mark.parametrize(
+    ("iterations", "distances", "schedule", "coarse"),
+    [
+        (20, (0.03, 0.015, 0.008), [0.03] * 6 + [0.015] * 6 + [0.008] * 8, 12),
+        (4, (0.03, 0.01), [0.03, 0.03, 0.01, 0.01], 2),
+        (2, (0.03, 0.015, 0.008), [0.03, 0.015], 2),  # fewer iterations than distances: the finest never comes
+        (3, (0.01,), [0.01] * 3, 0),
+    ],
+)
+def test_icp_schedule(iterations: int, distances: tuple[float, ...], schedule: list[float], coarse: int) -> None:
+    from ditto_core.registration import RegistrationConfig, _icp_schedule
+
+    cfg = RegistrationConfig(icp_iterations=iterations, icp_distances=distances)
+    assert _icp_schedule(cfg) == (schedule, coarse)
+
+
+def test_staged_icp_is_one_icp_when_no_hypotheses_merge() -> None:
+    """Split where the finest distance begins, the two stages run the same iterations as one call."""
+    from scipy.spatial import cKDTree
+
+    from ditto_core.registration import RegistrationConfig, _icp, _rz, _staged_icp
+
+    rng = np.random.default_rng(1)
+    src, src_n = _box_surface(rng, 300)
+    tgt, tgt_n = _box_surface(rng, 2000)
+    tgt = np.einsum("ij,nj->ni", _rz(np.asarray(0.4)), tgt) + np.array([0.01, 0.0, 0.0])
+    tgt_n = np.einsum("ij,nj->ni", _rz(np.asarray(0.4)), tgt_n)
+    eye, tree = np.array([0.0, -0.5, 0.4]), cKDTree(tgt)
+    cfg = RegistrationConfig(icp_iterations=20)
+    yaw0, shift0 = np.array([0.0, 2.5]), np.zeros((2, 2))  # two starts that stay apart
+    y1, s1 = _icp(src, src_n, eye, tree, tgt, tgt_n, yaw0, shift0, cfg)
+    y2, s2 = _staged_icp(src, src_n, eye, tree, tgt, tgt_n, yaw0, shift0, cfg)
+    np.testing.assert_array_equal(y1, y2)
+    np.testing.assert_array_equal(s1, s2)
+
+
 def test_plane_frame_parametrisation_round_trip(seq: SyntheticSequence, live_turned: LiveScene) -> None:
     from ditto_core.registration import _camera_transform, _yaw_shift
 
