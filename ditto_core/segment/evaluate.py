@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from ditto_core.recording import MaskKind, Recording, TimeSteps
+from ditto_core.rigid import rotation_angle
 
 __all__ = ["evaluate_episode", "gt_object_points", "loses_at_most", "main", "motion_error", "origin_offset"]
 
@@ -108,7 +109,7 @@ def motion_error(traj: Any, gt: Any, points: np.ndarray) -> dict[str, Any]:
         d = (P @ M[:3, :3].T + M[:3, 3]) - (P @ G[:3, :3].T + G[:3, 3])
         pe.append(float(np.linalg.norm(d, axis=1).mean()))
         R = M[:3, :3].T @ G[:3, :3]
-        re.append(float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+        re.append(rotation_angle(R))
     return {"point_m": float(np.mean(pe)), "rotation_rad": float(np.mean(re)), "point_per_frame_m": pe}
 
 
@@ -138,7 +139,7 @@ def _traj_error(traj: Any, gt: Any) -> tuple[float, float]:
         T = np.asarray(T, dtype=np.float64)
         te.append(float(np.linalg.norm(T[:3, 3] - G[f][:3, 3])))
         R = T[:3, :3].T @ G[f][:3, :3]
-        re.append(float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+        re.append(rotation_angle(R))
     return float(np.mean(te)), float(np.mean(re))
 
 

@@ -85,3 +85,19 @@ def test_loses_at_most_20_percent() -> None:
     assert loses_at_most(1.0, 1.2) and loses_at_most(1.0, 0.5)
     assert not loses_at_most(1.0, 1.21)
     assert not loses_at_most(0.0, 1e-6)
+
+
+def test_small_rotation_errors_are_measured_not_lost_in_the_arccos() -> None:
+    """Angles come from rigid.rotation_angle (atan2 of sine and cosine): exact near 0, where arccos of the
+    trace has ~1e-8 rad of rounding noise, more than the error to measure."""
+    gt = _GT()
+    frames = [1, 2, 4, 5, 7]
+    pts = gt.object_centroid_cam[1] + np.random.default_rng(0).normal(0, 0.03, (200, 3))
+    centre = gt.object_centroid_cam[4]
+    err = _pose(_rot([0.0, 0.0, 1.0], 1e-7), centre - _rot([0.0, 0.0, 1.0], 1e-7) @ centre)  # about the centroid
+    perfect = _traj(gt, frames, gt.object_centroid_cam[1])
+    assert motion_error(perfect, gt, pts)["rotation_rad"] < 1e-12
+    me = motion_error(_traj(gt, frames, gt.object_centroid_cam[1], extra={4: err}), gt, pts)
+    np.testing.assert_allclose(me["rotation_rad"], 1e-7 / len(frames), rtol=1e-6)
+    _, r = _traj_error(_traj(gt, frames, gt.object_centroid_cam[1], extra={4: err}), gt)
+    np.testing.assert_allclose(r, 1e-7 / len(frames), rtol=1e-6)
