@@ -12,6 +12,7 @@ from ditto_core.segment.pipeline import (
     SegmentationResult,
     SegmentConfig,
     segment_recording,
+    warm_up,
 )
 from ditto_core.segment.prompts import Prompt, parse_prompt
 from ditto_core.segment.propagate import PropagateConfig
@@ -31,4 +32,5 @@ __all__ = [
     "TimingConfig",
     "parse_prompt",
     "segment_recording",
+    "warm_up",
 ]

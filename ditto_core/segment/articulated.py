@@ -164,13 +164,15 @@ def refine_motion(
         sel = rng.choice(us.size, max_target, replace=False)
         vs, us = vs[sel], us[sel]
     tgt = lift_pixels(np.stack([us + u0, vs + v0], axis=1).astype(np.float64), d[vs, us].astype(np.float64), K)
-    tree = cKDTree(tgt)
+    # nearest neighbours beyond the trimming threshold are not used: the bounded query skips searching for them
+    # (the same neighbours within it); an unbalanced tree builds faster and answers the same
+    tree = cKDTree(tgt, balanced_tree=False, compact_nodes=False)
     T = T_init.copy()
     frac = 0.0
     for it in range(iterations):
         thr = 0.04 * (1 - it / iterations) + 0.01 * it / iterations
         Q = src @ T[:3, :3].T + T[:3, 3]
-        dist, j = tree.query(Q, k=1)
+        dist, j = tree.query(Q, k=1, distance_upper_bound=thr)
         keep = dist < thr
         frac = float(keep.mean())
         if keep.sum() < 30:

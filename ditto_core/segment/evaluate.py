@@ -8,7 +8,10 @@ task first) it reports:
   object's first-frame pixels are still visible (a fully hidden object has no meaningful IoU);
 - hand IoU on frames with a GT hand, and how often a hand-free frame is reported as such;
 - ``t_start``/``t_stop`` errors in frames against the GT grasp/release;
-- seconds per frame (wall clock);
+- seconds per frame, wall and CPU (this process, all threads), without the start-up; the start-up separately:
+  once per run (:func:`~ditto_core.segment.warm_up` before the first episode: mediapipe's import and first model
+  run, lazily imported libraries; so no episode carries it, whatever the order) and per episode (starting its
+  hand detector, what every call of ``segment_recording`` pays);
 - the trajectory (``ditto_core.trajectory.extract_trajectory``, GT timing, failed steps as identity) from our
   masks versus from the GT masks, both against the GT motion, with the product's T = 11 sampled frames and with
   every frame of the grasp (the stress test): :func:`motion_error`, the mean displacement of the GT object's
@@ -183,6 +186,7 @@ def evaluate_episode(
     t0, c0 = time.perf_counter(), time.process_time()
     res = segment_recording(rec)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    su_wall, su_cpu = res.report.startup_seconds, res.report.startup_cpu_seconds
     n = rec.num_frames
     gmask: dict[MaskKind, list[np.ndarray | None]] = {k: [load_gt_mask(ep, k, i) for i in range(n)] for k in MaskKind}
     obj0 = gmask[MaskKind.OBJECT][0]
@@ -204,9 +208,14 @@ def evaluate_episode(
         "task": gt.task,
         "frames": n,
         "sampled_frames": pick,
-        "seconds_per_frame": wall / n,
+        # per frame without the episode's start-up (its hand detector's; reported below)
+        "seconds_per_frame": (wall - su_wall) / n,
         # CPU seconds of this process (all its threads): the fair number on a shared, loaded machine
-        "cpu_seconds_per_frame": cpu / n,
+        "cpu_seconds_per_frame": (cpu - su_cpu) / n,
+        "startup_seconds": su_wall,
+        "startup_cpu_seconds": su_cpu,
+        "total_seconds": wall,
+        "total_cpu_seconds": cpu,
         "object_source": res.report.object_source,
         "secondary_source": res.report.secondary_source,
         "warnings": res.report.warnings[:5],
@@ -274,6 +283,13 @@ def _traj_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _clock(fn: Any) -> tuple[float, float]:
+    """(wall, CPU) seconds of calling ``fn()``."""
+    w, c = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w, time.process_time() - c
+
+
 def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     def cat(key: str) -> list[float]:
         return [v for r in rows for v in r.get(key, [])]
@@ -294,6 +310,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "t_stop_within_2": f"{sum(e <= 2 for e in tp)}/{len(rows)}",
         "seconds_per_frame_mean": float(np.mean([r["seconds_per_frame"] for r in rows])),
         "cpu_seconds_per_frame_mean": float(np.mean([r["cpu_seconds_per_frame"] for r in rows])),
+        "seconds_per_frame_max": max(r["seconds_per_frame"] for r in rows),
+        "cpu_seconds_per_frame_max": max(r["cpu_seconds_per_frame"] for r in rows),
         **_traj_summary(rows),
     }
 
@@ -330,6 +348,11 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"rendering {task} ...", file=sys.stderr)
                 make_episode(ep, task, resolution=parse_resolution(args.resolution))
     eps = episode_dirs(root, tasks)
+    from ditto_core.segment import warm_up
+
+    # the once-per-process start-up, before the first episode: no episode's per-frame time carries it
+    warm_wall, warm_cpu = _clock(warm_up)
+    print(f"start-up (warm_up, once per process): {warm_wall:.2f} s wall, {warm_cpu:.2f} s CPU", file=sys.stderr)
     rows = []
     for dirs in eps.values():
         for ep in dirs:
@@ -337,15 +360,15 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             print(f"evaluating {ep} ...", file=sys.stderr)
             rows.append(evaluate_episode(ep, samples=args.samples, trajectory=not args.no_trajectory))
-    summary = _summary(rows)
+    summary = {"startup_seconds": warm_wall, "startup_cpu_seconds": warm_cpu, **_summary(rows)}
     out = Path(args.output) if args.output else root / "segmentation_eval.json"
     out.write_text(json.dumps({"summary": summary, "episodes": rows}, indent=1, default=str))
     print(
         "| task | object IoU | secondary IoU / none ok | hand IoU | t_start err | t_stop err | empty obj in grasp "
-        "| s/frame wall / CPU | motion err T=11 GT / ours (mm) | rot T=11 GT / ours (mrad) "
+        "| s/frame wall / CPU | start-up wall / CPU (s) | motion err T=11 GT / ours (mm) | rot T=11 GT / ours (mrad) "
         "| motion err every frame GT / ours (mm) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         cols = []
         for proto, keys in (("product", ("point_m", "rotation_rad")), ("every", ("point_m",))):
@@ -363,7 +386,8 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"| {r['task']} | {_fmt(r['object_iou'])} | {sec} | {_fmt(r['hand_iou'])} | "
             f"{_fmt(r['t_start_error'])} | {_fmt(r['t_stop_error'])} | {len(r['empty_object_frames'])} | "
-            f"{r['seconds_per_frame']:.3f} / {r['cpu_seconds_per_frame']:.3f} | {' | '.join(cols)} |"
+            f"{r['seconds_per_frame']:.3f} / {r['cpu_seconds_per_frame']:.3f} | "
+            f"{r['startup_seconds']:.3f} / {r['startup_cpu_seconds']:.3f} | {' | '.join(cols)} |"
         )
     print()
     for key, v in summary.items():

@@ -20,7 +20,16 @@ import numpy as np
 
 from ditto_core.camera import valid_depth
 
-__all__ = ["HandSource", "HandConfig", "HandResult", "HandDetector", "hull_mask", "change_mask", "skin_mask"]
+__all__ = [
+    "HandSource",
+    "HandConfig",
+    "HandResult",
+    "HandDetector",
+    "hull_mask",
+    "change_mask",
+    "skin_mask",
+    "warm_up_detector",
+]
 
 
 class HandSource(str, Enum):
@@ -219,6 +228,14 @@ class HandDetector:
                 continue
             keep[i] = float(skin[lab == i].mean()) >= cfg.skin_fraction
         return keep[lab]
+
+
+def warm_up_detector(config: HandConfig | None = None, shape: tuple[int, int] = (480, 640)) -> None:
+    """Pay the detector's once-per-process start-up now: mediapipe's import (~1 s CPU) and its models' first
+    run (a blank ``shape`` frame through a throw-away detector; each :class:`HandDetector` keeps its own
+    tracking state, so nothing carries over into the next one)."""
+    with HandDetector(config) as det:
+        det.landmarks(np.zeros((*shape, 3), dtype=np.uint8))
 
 
 def _dilate(mask: np.ndarray, r: int) -> np.ndarray:

@@ -28,7 +28,7 @@ from ditto_core.recording import MaskKind, Recording
 from ditto_core.segment.articulated import apply_split, refine_poses, split_parts
 from ditto_core.segment.boundary import fill_dropouts, hand_band
 from ditto_core.segment.config import SegmentConfig
-from ditto_core.segment.hands import HandDetector
+from ditto_core.segment.hands import HandDetector, warm_up_detector
 from ditto_core.segment.prompts import Prompt, refine_mask
 from ditto_core.segment.propagate import (
     ColorModel,
@@ -36,6 +36,7 @@ from ditto_core.segment.propagate import (
     color_veto,
     complete_edges,
     fill_pinholes,
+    freeze_depth,
     grow_mask,
     render_points,
     visible_mask,
@@ -63,9 +64,19 @@ from ditto_core.segment.track import (
 )
 
 # the option and result types live in .config/.report; they stay importable from here
-__all__ = ["SegmentConfig", "FrameReport", "SegmentationReport", "SegmentationResult", "segment_recording"]
+__all__ = ["SegmentConfig", "FrameReport", "SegmentationReport", "SegmentationResult", "segment_recording", "warm_up"]
 
 Progress = Callable[[float, str], None]
+
+
+def warm_up(config: SegmentConfig | None = None) -> None:
+    """Pay :func:`segment_recording`'s once-per-process start-up now (~1.3 s CPU, ~2-3 s wall): mediapipe's import
+    and its models' first run (:func:`~ditto_core.segment.hands.warm_up_detector`) and the lazily imported
+    ``scipy.ndimage`` (the articulated split's fill). A timing that should not charge it to its first recording
+    calls this first; the masks do not depend on it."""
+    import scipy.ndimage  # noqa: F401
+
+    warm_up_detector((config or SegmentConfig()).hand)
 
 
 def segment_recording(
@@ -102,8 +113,10 @@ def segment_recording(
             progress(float(min(max(f, 0.0), 1.0)), s)
 
     report(0.0, "table plane and segments")
-    rgb0, depth0 = recording.rgb(0), recording.depth(0)
+    rgb0, depth0 = recording.rgb(0), freeze_depth(recording.depth(0))
+    w_start, c_start = time.perf_counter(), time.process_time()
     detector = HandDetector(cfg.hand)
+    startup, startup_cpu = time.perf_counter() - w_start, time.process_time() - c_start
     try:
         hand0 = detector.detect(rgb0, depth0)
         table0 = segment_tabletop(depth0, K, cfg.table, exclude=hand0.mask if hand0.present else None)
@@ -141,7 +154,7 @@ def segment_recording(
                 f"(plane inliers {plane.inlier_ratio:.0%}); give an object prompt"
             )
 
-        video = track_video(recording, tracks, detector, hand0, plane, cfg, rng, report)
+        video = track_video(recording, (rgb0, depth0), tracks, detector, hand0, plane, cfg, rng, report)
     finally:
         detector.close()
 
@@ -223,13 +236,13 @@ def segment_recording(
             if carcass is not None:
                 carc = static_mask(carcass, depth, hm, cfg)
                 other = carc if other is None else other | carc
-            om = object_mask(obj, t, depth, heights, hm, other, K, cfg)
+            sil, zb = render_points(obj.points_at(t), K, cfg.propagate.splat_close)
+            om = object_mask(obj, t, depth, heights, hm, other, K, cfg, rendered=(sil, zb))
             if obj.colors.total and hand_colors.total:
                 rgb_t = cached.rgb(t)
                 vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
                 # and the other way round: object-coloured pixels inside the (dilated) hand mask that lie on
                 # the tracked object's rendered surface belong to it (the gaps between the fingers)
-                sil, zb = render_points(obj.points_at(t), K, cfg.propagate.splat_close)
                 on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm
                 reclaim = color_veto(rgb_t, on_obj, hand_colors, obj.colors)
                 # ... and pixels of the hand mask lying on the rendered surface within a tight tolerance whose
@@ -347,6 +360,8 @@ def segment_recording(
         seconds=time.perf_counter() - t0,
         warnings=warnings,
         object_motion=[np.asarray(T) for T in obj.poses],
+        startup_seconds=startup,
+        startup_cpu_seconds=startup_cpu,
     )
     return SegmentationResult(masks=masks, time_steps=ts, report=rep)
 

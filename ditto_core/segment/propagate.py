@@ -13,6 +13,7 @@ together (they move as one), see ``segment_recording``.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import cv2
@@ -37,7 +38,9 @@ __all__ = [
     "ColorModel",
     "color_veto",
     "color_reclaim",
+    "box_slices",
     "depth_squared",
+    "freeze_depth",
 ]
 
 
@@ -94,20 +97,30 @@ class DenseFlow:
 
     def __call__(self, rgb_a: np.ndarray, rgb_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(forward a->b, backward b->a) flows, each (H, W, 2) float32 pixels of the full image."""
-        ga = cv2.cvtColor(np.ascontiguousarray(rgb_a), cv2.COLOR_RGB2GRAY)
-        gb = cv2.cvtColor(np.ascontiguousarray(rgb_b), cv2.COLOR_RGB2GRAY)
-        h, w = ga.shape
+        return self.between(self.prepare(rgb_a), self.prepare(rgb_b), rgb_a.shape[:2])
+
+    def prepare(self, rgb: np.ndarray) -> np.ndarray:
+        """The flow's input for one (H, W, 3) uint8 RGB frame (grey, at ``scale``): a video's frames are each
+        prepared once, for the pair before and the pair after them."""
+        g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
         if self._scale < 1:
+            h, w = g.shape
             size = (max(round(w * self._scale), 8), max(round(h * self._scale), 8))
-            ga = cv2.resize(ga, size, interpolation=cv2.INTER_AREA)
-            gb = cv2.resize(gb, size, interpolation=cv2.INTER_AREA)
+            g = cv2.resize(g, size, interpolation=cv2.INTER_AREA)
+        return g
+
+    def between(self, ga: np.ndarray, gb: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """(forward, backward) flows between two :meth:`prepare`-d frames, upsampled to the (H, W) ``shape``."""
+        h, w = int(shape[0]), int(shape[1])
         dis = cv2.DISOpticalFlow.create(self._preset)
         fw = dis.calc(ga, gb, None)  # type: ignore[call-overload]
         bw = dis.calc(gb, ga, None)  # type: ignore[call-overload]
         if self._scale < 1:
-            sx, sy = w / ga.shape[1], h / ga.shape[0]
-            fw = cv2.resize(fw, (w, h), interpolation=cv2.INTER_LINEAR) * np.array([sx, sy], dtype=np.float32)
-            bw = cv2.resize(bw, (w, h), interpolation=cv2.INTER_LINEAR) * np.array([sx, sy], dtype=np.float32)
+            s = np.array([w / ga.shape[1], h / ga.shape[0]], dtype=np.float32)
+            fw = cv2.resize(fw, (w, h), interpolation=cv2.INTER_LINEAR)
+            bw = cv2.resize(bw, (w, h), interpolation=cv2.INTER_LINEAR)
+            fw *= s  # in place: the same float32 products
+            bw *= s
         return fw, bw
 
 
@@ -173,9 +186,13 @@ def correspondences_3d(
     """
     fw, bw = flow
     empty = np.zeros((0, 3))
-    vs, us = np.nonzero(mask_a & valid_depth(depth_a))
+    sl = box_slices(mask_a)
+    if sl is None:
+        return empty, empty, 0.0
+    vs, us = np.nonzero(mask_a[sl] & valid_depth(depth_a[sl]))  # row-major in the box = row-major in the image
     if us.size == 0:
         return empty, empty, 0.0
+    vs, us = vs + sl[0].start, us + sl[1].start
     if us.size > cfg.max_points:
         sel = rng.choice(us.size, cfg.max_points, replace=False)
         vs, us = vs[sel], us[sel]
@@ -264,60 +281,98 @@ def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np
     Returns:
         silhouette (H, W) bool (closed with a ``close`` px kernel) and z-buffer (H, W) float32 metres
         (nearest point per pixel, holes inside the silhouette filled by a min filter; inf outside).
+
+    The closing and the hole fill run on the splatted pixels' box plus ``close`` px only: a pixel farther
+    from every splat than half the kernel is outside the closed silhouette and no hole's min filter reaches
+    past it, so the result is that of the whole image at a fraction of its cost.
     """
     h, w = K.height, K.width
     zbuf = np.full((h, w), np.inf, dtype=np.float32)
+    sil_full = np.zeros((h, w), dtype=bool)
     if points.shape[0] == 0:
-        return np.zeros((h, w), dtype=bool), zbuf
+        return sil_full, zbuf
     uv = project_points(points, K)
     u, v = np.round(uv[:, 0]), np.round(uv[:, 1])
     ok = np.isfinite(u) & np.isfinite(v) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     ui, vi, z = u[ok].astype(np.int64), v[ok].astype(np.int64), points[ok, 2].astype(np.float32)
-    np.minimum.at(zbuf, (vi, ui), z)
-    hit = np.isfinite(zbuf)
+    if ui.size == 0:
+        return sil_full, zbuf
+    pad = max(int(close), 1)
+    x0, x1 = max(int(ui.min()) - pad, 0), min(int(ui.max()) + pad + 1, w)
+    y0, y1 = max(int(vi.min()) - pad, 0), min(int(vi.max()) + pad + 1, h)
+    zb = zbuf[y0:y1, x0:x1]  # a view: the box of the full z-buffer
+    np.minimum.at(zb, (vi - y0, ui - x0), z)
+    hit = np.isfinite(zb)
     k = np.ones((close, close), np.uint8)
     sil = cv2.morphologyEx(hit.astype(np.uint8), cv2.MORPH_CLOSE, k).astype(bool)
     holes = sil & ~hit
     if holes.any():
-        filled = cv2.erode(np.where(hit, zbuf, np.float32(1e6)), k)
-        zbuf = np.where(holes, filled, zbuf).astype(np.float32)
-        zbuf[zbuf >= 1e6] = np.inf
-    return sil, zbuf
+        filled = cv2.erode(np.where(hit, zb, np.float32(1e6)), k)
+        zb[...] = np.where(holes, filled, zb).astype(np.float32)
+        zb[zb >= 1e6] = np.inf
+    sil_full[y0:y1, x0:x1] = sil
+    return sil_full, zbuf
 
 
-_SQUARED: list[tuple[np.ndarray, np.ndarray]] = []  # the last few (depth, depth**2): one frame's tests share them
+_SQUARED = threading.local()  # per thread, the last few (depth, depth**2) of frozen depth images
+
+
+def freeze_depth(depth: np.ndarray) -> np.ndarray:
+    """``depth`` as a read-only array that owns its data (a copy when it is a view): the images the segmentation
+    keeps for a frame, so :func:`depth_squared` may square each once."""
+    d = depth if depth.flags.owndata else np.array(depth)
+    d.flags.writeable = False
+    return d
 
 
 def depth_squared(depth: np.ndarray) -> np.ndarray:
     """(H, W) depth**2 with 0 where the depth is not finite: the depth-dependent tolerances' term.
 
     The same values as ``np.nan_to_num(depth) ** 2`` wherever the depth is valid (finite, > 0; every caller
-    masks the rest), at a fraction of its cost (no +-inf replacement pass). The result of the last 4 depth
-    arrays is kept (by identity; the segmentation never writes into a depth image), so the dozen tests per
-    frame square it once; treat the returned array as read-only.
+    masks the rest), at a fraction of its cost (no +-inf replacement pass). For a frozen depth image
+    (:func:`freeze_depth`: read-only, owning its data, so its values cannot change under the cache) the result of
+    the last 4 is kept per thread, by identity (the reference keeps the array alive), so the dozen tests per
+    frame square it once; any other array is squared on every call. The result is read-only.
     """
-    for d0, sq in _SQUARED:
-        if d0 is depth:
-            return sq
+    cache: list[tuple[np.ndarray, np.ndarray]] | None = None
+    if isinstance(depth, np.ndarray) and depth.flags.owndata and not depth.flags.writeable:
+        cache = _SQUARED.__dict__.setdefault("entries", [])
+        for d0, sq in cache:
+            if d0 is depth:
+                return sq
     d = np.asarray(depth)
     sq = np.square(np.where(np.isfinite(d), d, 0))
     sq.flags.writeable = False
-    _SQUARED.insert(0, (depth, sq))
-    del _SQUARED[4:]
+    if cache is not None:
+        cache.insert(0, (depth, sq))
+        del cache[4:]
     return sq
+
+
+def box_slices(mask: np.ndarray) -> tuple[slice, slice] | None:
+    """The (rows, columns) slices of the tight box of an (H, W) bool mask's pixels, None when it is empty: the
+    per-pixel tests of a mask's pixels run on its box only (the same pixels, a fraction of the image)."""
+    b = mask_bounds(mask)
+    return None if b is None else (slice(b[1], b[3]), slice(b[0], b[2]))
 
 
 def visible_mask(
     silhouette: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, exclude: np.ndarray | None, cfg: PropagateConfig
 ) -> np.ndarray:
     """Rendered pixels whose measured depth agrees with the rendered depth, minus ``exclude`` (the hand)."""
-    vd = valid_depth(depth)
+    m = np.zeros(silhouette.shape, dtype=bool)
+    sl = box_slices(silhouette)
+    if sl is None:
+        return m
+    d = depth[sl]
+    vd = valid_depth(d)
     with np.errstate(invalid="ignore"):
-        tol = cfg.depth_tolerance + 0.02 * depth_squared(depth)
-        agree = vd & (np.abs(depth - zbuf) < tol)
-    m = silhouette & agree
+        tol = cfg.depth_tolerance + 0.02 * depth_squared(depth)[sl]
+        agree = vd & (np.abs(d - zbuf[sl]) < tol)
+    box = silhouette[sl] & agree
     if exclude is not None:
-        m &= ~exclude
+        box &= ~exclude[sl]
+    m[sl] = box
     return m
 
 
@@ -341,9 +396,9 @@ def grow_mask(
 
     r = int(cfg.grow_radius)
     h, w = seed.shape
-    ys, xs = np.nonzero(seed)
-    y0, y1 = max(int(ys.min()) - r - 1, 0), min(int(ys.max()) + r + 2, h)
-    x0, x1 = max(int(xs.min()) - r - 1, 0), min(int(xs.max()) + r + 2, w)
+    bx0, by0, bx1, by1 = mask_bounds(seed) or (0, 0, 0, 0)  # the seed's box (x1, y1 exclusive)
+    y0, y1 = max(by0 - r - 1, 0), min(by1 + r + 1, h)
+    x0, x1 = max(bx0 - r - 1, 0), min(bx1 + r + 1, w)
     sl = (slice(y0, y1), slice(x0, x1))
     sd = seed[sl]
     ed = edges[sl] if edges is not None else depth_edges(depth[sl], cfg.grow_edge)
@@ -440,10 +495,12 @@ class ColorModel:
 def color_veto(rgb: np.ndarray, mask: np.ndarray, own: ColorModel, other: ColorModel, ratio: float = 2.0) -> np.ndarray:
     """(H, W) bool pixels of ``mask`` whose colour is ``ratio`` times likelier under ``other`` than ``own``."""
     out = np.zeros(mask.shape, dtype=bool)
-    if other.total < 50 or own.total < 50 or not mask.any():
+    sl = box_slices(mask) if other.total >= 50 and own.total >= 50 else None
+    if sl is None:
         return out
-    idx = ColorModel.index(rgb[mask])
-    out[mask] = other.likelihood(idx) > ratio * own.likelihood(idx)
+    m = mask[sl]  # the mask's box: the same pixels, in the same (row-major) order
+    idx = ColorModel.index(rgb[sl][m])
+    out[sl][m] = other.likelihood(idx) > ratio * own.likelihood(idx)
     return out
 
 

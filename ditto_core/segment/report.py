@@ -39,10 +39,14 @@ class SegmentationReport:
     secondary_distance: float  # m, the heuristic's minimal distance (NaN when prompted / none)
     timing: TimingEstimate
     plane_inlier_ratio: float
-    seconds: float
+    seconds: float  # wall, the whole call (startup_seconds included)
     warnings: list[str] = field(default_factory=list)
     # (4, 4) per frame: the tracked object's motion from frame 0 (p_t = T @ p_0, camera frame, metres)
     object_motion: list[np.ndarray] = field(default_factory=list)
+    # wall / CPU seconds of starting the hand detector, included in ``seconds``: ~0.01 s, but mediapipe's import
+    # (~1 s CPU, once per process) on a process's first call unless :func:`~ditto_core.segment.warm_up` ran
+    startup_seconds: float = 0.0
+    startup_cpu_seconds: float = 0.0
 
     @property
     def seconds_per_frame(self) -> float:

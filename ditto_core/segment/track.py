@@ -25,10 +25,12 @@ from ditto_core.segment.hands import HandDetector, HandResult, HandSource
 from ditto_core.segment.propagate import (
     ColorModel,
     DenseFlow,
+    box_slices,
     color_reclaim,
     color_veto,
     correspondences_3d,
     depth_squared,
+    freeze_depth,
     grow_mask,
     render_points,
     track_step,
@@ -258,11 +260,15 @@ def object_mask(
     other: np.ndarray | None,
     K: Intrinsics,
     cfg: SegmentConfig,
+    rendered: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Rendered model at frame t, re-fitted to depth: visible pixels plus depth-continuous growth, no hand."""
+    """Rendered model at frame t, re-fitted to depth: visible pixels plus depth-continuous growth, no hand.
+
+    ``rendered``: the track's model at t as :func:`render_points` gives it (silhouette, z-buffer), when the
+    caller has it already; rendered here otherwise."""
     if t == 0:
         return tr.mask0 & ~hand
-    sil, zb = render_points(tr.points_at(t), K, cfg.propagate.splat_close)
+    sil, zb = rendered or render_points(tr.points_at(t), K, cfg.propagate.splat_close)
     vis = visible_mask(sil, zb, depth, hand, cfg.propagate)
     region = above_table(heights, depth, cfg) & ~hand
     if other is not None:
@@ -284,8 +290,15 @@ def on_surface(
 
     ``tolerance``: metres at 0 m depth, + 0.01 m per m^2 (sensor noise grows with depth).
     """
+    out = np.zeros(sil.shape, dtype=bool)
+    sl = box_slices(sil)  # the silhouette's box: every pixel of the result lies in it
+    if sl is None:
+        return out
+    d = depth[sl]
     with np.errstate(invalid="ignore"):
-        return sil & within & valid_depth(depth) & (np.abs(depth - zbuf) < tolerance + 0.01 * depth_squared(depth))
+        near = np.abs(d - zbuf[sl]) < tolerance + 0.01 * depth_squared(depth)[sl]
+        out[sl] = sil[sl] & within[sl] & valid_depth(d) & near
+    return out
 
 
 def in_front(sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.ndarray, margin: float) -> np.ndarray:
@@ -294,8 +307,14 @@ def in_front(sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.nd
     In front: closer than the rendered surface ``zbuf`` by more than ``margin`` metres (+ 0.01 m per m^2
     of depth); something covers the object there (a finger).
     """
+    out = np.zeros(sil.shape, dtype=bool)
+    sl = box_slices(sil)  # the silhouette's box: every pixel of the result lies in it
+    if sl is None:
+        return out
+    d = depth[sl]
     with np.errstate(invalid="ignore"):
-        return sil & within & valid_depth(depth) & (depth < zbuf - margin - 0.01 * depth_squared(depth))
+        out[sl] = sil[sl] & within[sl] & valid_depth(d) & (d < zbuf[sl] - margin - 0.01 * depth_squared(depth)[sl])
+    return out
 
 
 def hidden_mask(
@@ -394,6 +413,7 @@ class VideoPass:
 
 def track_video(
     recording: Recording,
+    frame0: tuple[np.ndarray, np.ndarray],
     tracks: list[Track],
     detector: HandDetector,
     hand0: HandResult,
@@ -402,10 +422,13 @@ def track_video(
     rng: np.random.Generator,
     report: Callable[[float, str], None],
 ) -> VideoPass:
-    """Track every segment through the video and segment the hand per frame (fills the tracks' records)."""
+    """Track every segment through the video and segment the hand per frame (fills the tracks' records).
+
+    ``frame0``: the recording's frame 0 as the caller loaded it, (H, W, 3) uint8 RGB and (H, W) depth (metres).
+    """
     n = recording.num_frames
     K = recording.intrinsics
-    rgb0, depth0 = recording.rgb(0), recording.depth(0)
+    rgb0, depth0 = frame0
     flow = DenseFlow(cfg.propagate.flow_preset, cfg.propagate.flow_scale)
     hand_colors = ColorModel()
     hand_colors.add(rgb0, hand0.mask)
@@ -421,13 +444,14 @@ def track_video(
         tr.hand_distance.append(nearest_distance(hp0, tr.sample))
         tr.hand_motion.append(float("nan"))
     prev_hand = hand0.mask
-    prev_rgb, prev_depth = rgb0, depth0
+    prev_grey, prev_depth = flow.prepare(rgb0), depth0
     for t in range(1, n):
         report(0.05 + 0.75 * t / n, f"tracking frame {t}/{n - 1}")
-        rgb, depth = recording.rgb(t), recording.depth(t)
+        rgb, depth = recording.rgb(t), freeze_depth(recording.depth(t))
         if cache_rgb:
             rgb_cache[t] = rgb
-        fl = flow(prev_rgb, rgb)
+        grey = flow.prepare(rgb)
+        fl = flow.between(prev_grey, grey, depth.shape)
         rendered = []
         lost: set[int] = set()
         agree = np.zeros(depth.shape, dtype=bool)
@@ -516,7 +540,7 @@ def track_video(
             tr.speed.append(float("nan") if id(tr) in lost else float(np.max(np.linalg.norm(cur - prev, axis=1))))
             tr.displacement.append(float(np.max(np.linalg.norm(cur - tr.sample, axis=1))))
             tr.hand_distance.append(nearest_distance(hp, cur))
-        prev_rgb, prev_depth, prev_hand = rgb, depth, hand.mask
+        prev_grey, prev_depth, prev_hand = grey, depth, hand.mask
 
     shape = (int(depth0.shape[0]), int(depth0.shape[1]))
     return VideoPass(hands, hand_src, hand_colors, rgb_cache, shape, depth_cache, heights_cache)

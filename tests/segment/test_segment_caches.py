@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ditto_core.recording import Recording, TimeSteps
 from ditto_core.segment.pipeline import _with_frame_cache
-from ditto_core.segment.propagate import ColorModel, depth_squared
+from ditto_core.segment.propagate import ColorModel, depth_squared, freeze_depth
 
 
 def test_depth_squared_is_nan_to_num_squared_on_valid_depth() -> None:
@@ -18,11 +19,37 @@ def test_depth_squared_is_nan_to_num_squared_on_valid_depth() -> None:
     ok = np.isfinite(d) & (d > 0)
     assert got.dtype == np.float32 and (got[ok] == (np.nan_to_num(d) ** 2)[ok]).all()
     assert (got[~np.isfinite(d)] == 0).all()
-    # one frame's tests share the squared image; another array (even with equal values) gets its own
-    assert depth_squared(d) is got and not got.flags.writeable
-    e = d.copy()
-    e[1, 1] = 2.0
-    assert depth_squared(e) is not got and float(depth_squared(e)[1, 1]) == 4.0
+    assert not got.flags.writeable
+    # a writeable array is squared on every call: written in place, its square follows (an identity cache did not)
+    d[1, 1] = 2.0
+    assert float(depth_squared(d)[1, 1]) == 4.0
+
+
+def test_frozen_depth_squares_once_per_array() -> None:
+    d = np.full((6, 8), 1.5, np.float32)
+    f = freeze_depth(d)
+    assert f is d and not d.flags.writeable  # owns its data: frozen in place
+    got = depth_squared(f)
+    assert depth_squared(f) is got and float(got[0, 0]) == 2.25  # one frame's tests share the squared image
+    e = freeze_depth(np.full((6, 8), 1.5, np.float32))
+    assert depth_squared(e) is not got  # another array, even with equal values, gets its own
+    with pytest.raises(ValueError):
+        f[0, 0] = 3.0  # a frozen image cannot change under its cached square
+    stack = np.ones((2, 6, 8), np.float32)
+    v = freeze_depth(stack[1])  # a view (a recording's in-memory stack): frozen as a copy, the stack untouched
+    assert v.flags.owndata and stack.flags.writeable and depth_squared(v) is depth_squared(v)
+
+
+def test_depth_squared_cache_is_per_thread() -> None:
+    import threading
+
+    f = freeze_depth(np.full((4, 4), 2.0, np.float32))
+    mine = depth_squared(f)
+    got: list[np.ndarray] = []
+    th = threading.Thread(target=lambda: got.append(depth_squared(f)))
+    th.start()
+    th.join()
+    assert got[0] is not mine and (got[0] == mine).all()
 
 
 def test_color_model_table_follows_added_colours() -> None:
