@@ -19,8 +19,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ditto_core.camera import mask_bounds, valid_depth
-from ditto_core.segment.propagate import ColorModel, color_veto
+from ditto_core.camera import mask_bounds
+from ditto_core.segment.propagate import ColorModel, color_veto, depth_valid
 
 __all__ = ["hand_band", "fill_dropouts"]
 
@@ -77,7 +77,7 @@ def fill_dropouts(
     box = mask_bounds(mask)
     if box is None:
         return mask
-    free = ~valid_depth(depth)
+    free = ~depth_valid(depth)
     if exclude is not None:
         free &= ~exclude
     if not free.any():

@@ -18,7 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ditto_core.camera import valid_depth
+from ditto_core.segment.propagate import depth_squared, depth_valid
 
 __all__ = [
     "HandSource",
@@ -103,10 +103,10 @@ def change_mask(
     Depth moved closer by more than ``change_depth``; where either depth is invalid, a colour change
     larger than ``change_color`` counts instead.
     """
-    v, v0 = valid_depth(depth), valid_depth(depth0)
+    v, v0 = depth_valid(depth), depth_valid(depth0)  # frame 0's: once per video (frozen)
     both = v & v0
-    with np.errstate(invalid="ignore"):
-        closer = both & (depth0 - depth > cfg.change_depth + 0.01 * np.where(v0, depth0, 0.0) ** 2)
+    with np.errstate(invalid="ignore"):  # where both are valid, depth_squared(depth0) is depth0 ** 2
+        closer = both & (depth0 - depth > cfg.change_depth + 0.01 * depth_squared(depth0))
     m = closer
     rest = ~both
     if rest.any():  # colour only where depth cannot tell (cheap: few pixels)
@@ -184,7 +184,7 @@ class HandDetector:
         obj = np.zeros(shape, dtype=bool) if object_mask is None else np.asarray(object_mask, dtype=bool)
         if lms.shape[0]:
             mask = np.zeros(shape, dtype=bool)
-            vd = valid_depth(depth)
+            vd = depth_valid(depth)
             for hand in lms:
                 hull = hull_mask(hand, shape, cfg.dilate)
                 u = np.clip(np.round(hand[:, 0]).astype(int), 0, shape[1] - 1)

@@ -14,6 +14,7 @@ together (they move as one), see ``segment_recording``.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -40,6 +41,7 @@ __all__ = [
     "color_reclaim",
     "box_slices",
     "depth_squared",
+    "depth_valid",
     "freeze_depth",
 ]
 
@@ -314,7 +316,7 @@ def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np
     return sil_full, zbuf
 
 
-_SQUARED = threading.local()  # per thread, the last few (depth, depth**2) of frozen depth images
+_SQUARED = threading.local()  # per thread and kind, the last few (depth, result) of frozen depth images
 
 
 def freeze_depth(depth: np.ndarray) -> np.ndarray:
@@ -325,28 +327,38 @@ def freeze_depth(depth: np.ndarray) -> np.ndarray:
     return d
 
 
+def _per_frozen(kind: str, depth: np.ndarray, compute: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """``compute(depth)`` as a read-only array, computed once per frozen depth image (:func:`freeze_depth`) and kind:
+    the results of the last 4 such images are kept per thread, by identity (the reference keeps the image alive;
+    frozen, its values cannot change under the cache); any other array is computed on every call."""
+    cache: list[tuple[np.ndarray, np.ndarray]] | None = None
+    if isinstance(depth, np.ndarray) and depth.flags.owndata and not depth.flags.writeable:
+        cache = _SQUARED.__dict__.setdefault(kind, [])
+        for d0, out in cache:
+            if d0 is depth:
+                return out
+    out = compute(np.asarray(depth))
+    out.flags.writeable = False
+    if cache is not None:
+        cache.insert(0, (depth, out))
+        del cache[4:]
+    return out
+
+
 def depth_squared(depth: np.ndarray) -> np.ndarray:
     """(H, W) depth**2 with 0 where the depth is not finite: the depth-dependent tolerances' term.
 
     The same values as ``np.nan_to_num(depth) ** 2`` wherever the depth is valid (finite, > 0; every caller
-    masks the rest), at a fraction of its cost (no +-inf replacement pass). For a frozen depth image
-    (:func:`freeze_depth`: read-only, owning its data, so its values cannot change under the cache) the result of
-    the last 4 is kept per thread, by identity (the reference keeps the array alive), so the dozen tests per
-    frame square it once; any other array is squared on every call. The result is read-only.
+    masks the rest), at a fraction of its cost (no +-inf replacement pass). Read-only; once per frozen depth
+    image (:func:`freeze_depth`), so the dozen tests of a frame square it once.
     """
-    cache: list[tuple[np.ndarray, np.ndarray]] | None = None
-    if isinstance(depth, np.ndarray) and depth.flags.owndata and not depth.flags.writeable:
-        cache = _SQUARED.__dict__.setdefault("entries", [])
-        for d0, sq in cache:
-            if d0 is depth:
-                return sq
-    d = np.asarray(depth)
-    sq = np.square(np.where(np.isfinite(d), d, 0))
-    sq.flags.writeable = False
-    if cache is not None:
-        cache.insert(0, (depth, sq))
-        del cache[4:]
-    return sq
+    return _per_frozen("squared", depth, lambda d: np.square(np.where(np.isfinite(d), d, 0)))
+
+
+def depth_valid(depth: np.ndarray) -> np.ndarray:
+    """(H, W) bool :func:`~ditto_core.camera.valid_depth` (finite and > 0), read-only; once per frozen depth image
+    (:func:`freeze_depth`), so a frame's tests share it."""
+    return _per_frozen("valid", depth, valid_depth)
 
 
 def box_slices(mask: np.ndarray) -> tuple[slice, slice] | None:
@@ -365,7 +377,7 @@ def visible_mask(
     if sl is None:
         return m
     d = depth[sl]
-    vd = valid_depth(d)
+    vd = depth_valid(depth)[sl]
     with np.errstate(invalid="ignore"):
         tol = cfg.depth_tolerance + 0.02 * depth_squared(depth)[sl]
         agree = vd & (np.abs(d - zbuf[sl]) < tol)
@@ -418,7 +430,7 @@ def complete_edges(mask: np.ndarray, depth: np.ndarray, exclude: np.ndarray | No
     if not mask.any():
         return mask
     ring = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool) & ~mask
-    add = ring & ~valid_depth(depth)
+    add = ring & ~depth_valid(depth)
     if exclude is not None:
         add &= ~exclude
     return mask | add

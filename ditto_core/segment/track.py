@@ -30,6 +30,7 @@ from ditto_core.segment.propagate import (
     color_veto,
     correspondences_3d,
     depth_squared,
+    depth_valid,
     freeze_depth,
     grow_mask,
     render_points,
@@ -105,20 +106,48 @@ def _disc_rectangles(r: int) -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
+@lru_cache(maxsize=16)
+def _line_kernels(r: int) -> tuple[tuple[np.ndarray | None, np.ndarray | None], ...]:
+    """For :func:`dilate_mask`: per rectangle of :func:`_disc_rectangles` (widths increasing, heights decreasing),
+    the horizontal segment that widens the previous rectangle's rows to it and the vertical segment from its
+    height down to the next one's (the last: down to 0); None for a zero step."""
+    wh = [(k.shape[1] // 2, k.shape[0] // 2) for k in _disc_rectangles(r)]
+    out = []
+    for i, (w, h) in enumerate(wh):
+        dw = w - (wh[i - 1][0] if i else 0)
+        dh = h - (wh[i + 1][1] if i + 1 < len(wh) else 0)
+        row = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * dw + 1, 1)) if dw > 0 else None
+        col = cv2.getStructuringElement(cv2.MORPH_RECT, (1, 2 * dh + 1)) if dh > 0 else None
+        out.append((row, col))
+    return tuple(out)
+
+
 def dilate_mask(mask: np.ndarray, r: int) -> np.ndarray:
-    """(H, W) bool ``mask`` dilated by a disc of radius ``r`` px."""
+    """(H, W) bool ``mask`` dilated by a disc of radius ``r`` px (OpenCV's ellipse kernel, pixel for pixel).
+
+    The disc is the union of rectangles (2w_i+1) x (2h_i+1) (:func:`_disc_rectangles`, w increasing, h
+    decreasing), and a rectangle dilation is a row then a column dilation; segment dilations add up
+    (dilating by a then by b is dilating by a + b) and distribute over unions, so the rows are widened step by step
+    (R_i from R_{i-1}) and the columns nested Horner-like, ``col_{h_n}(R_n | col_{h_(n-1)-h_n}(R_(n-1) | ...))``:
+    each pixel costs O(r) instead of the rectangles' summed sizes. On the mask's bounding box (+ r) only.
+    """
     if r <= 0 or not mask.any():
         return mask
     h, w = mask.shape
     bx, by, bw, bh = cv2.boundingRect(mask.astype(np.uint8))  # dilate only the bounding box (+ r): cheap
     y0, y1 = max(by - r, 0), min(by + bh + r, h)
     x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
-    crop = mask[y0:y1, x0:x1].astype(np.uint8)
-    grown = np.zeros_like(crop)
-    for k in _disc_rectangles(r):  # the disc as a union of rectangles: same pixels, ~2x cheaper for r = 25
-        grown |= np.asarray(cv2.dilate(crop, k, borderValue=0), dtype=np.uint8)
+    rows = mask[y0:y1, x0:x1].astype(np.uint8)
+    acc: np.ndarray | None = None
+    for row, col in _line_kernels(r):
+        if row is not None:
+            rows = np.asarray(cv2.dilate(rows, row, borderValue=0), dtype=np.uint8)
+        acc = rows if acc is None else acc | rows
+        if col is not None:
+            acc = np.asarray(cv2.dilate(acc, col, borderValue=0), dtype=np.uint8)
     out = np.zeros_like(mask, dtype=bool)
-    out[y0:y1, x0:x1] = grown.astype(bool)
+    assert acc is not None
+    out[y0:y1, x0:x1] = acc.astype(bool)
     return out
 
 
@@ -220,7 +249,7 @@ def hand_motion_px(
     if not hand.any() or not vis.any():
         return float("nan")
     near = cv2.dilate(vis.astype(np.uint8), np.ones((ring, ring), np.uint8)).astype(bool)
-    vs, us = np.nonzero(hand & near & valid_depth(depth))
+    vs, us = np.nonzero(hand & near & depth_valid(depth))
     if us.size < 10:
         return float("nan")
     if us.size > 400:
@@ -280,7 +309,7 @@ def static_mask(tr: Track, depth: np.ndarray, exclude: np.ndarray, cfg: SegmentC
     """A static object's mask: its reference pixels where the depth still agrees (not occluded)."""
     ref = tr.mask0
     z = tr.ref_depth if tr.ref_depth is not None else np.full(depth.shape, np.inf, dtype=np.float32)
-    return visible_mask(ref, z, depth, exclude, cfg.propagate) | (ref & ~valid_depth(depth) & ~exclude)
+    return visible_mask(ref, z, depth, exclude, cfg.propagate) | (ref & ~depth_valid(depth) & ~exclude)
 
 
 def on_surface(
@@ -297,7 +326,7 @@ def on_surface(
     d = depth[sl]
     with np.errstate(invalid="ignore"):
         near = np.abs(d - zbuf[sl]) < tolerance + 0.01 * depth_squared(depth)[sl]
-        out[sl] = sil[sl] & within[sl] & valid_depth(d) & near
+        out[sl] = sil[sl] & within[sl] & depth_valid(depth)[sl] & near
     return out
 
 
@@ -313,7 +342,9 @@ def in_front(sil: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, within: np.nd
         return out
     d = depth[sl]
     with np.errstate(invalid="ignore"):
-        out[sl] = sil[sl] & within[sl] & valid_depth(d) & (d < zbuf[sl] - margin - 0.01 * depth_squared(depth)[sl])
+        out[sl] = (
+            sil[sl] & within[sl] & depth_valid(depth)[sl] & (d < zbuf[sl] - margin - 0.01 * depth_squared(depth)[sl])
+        )
     return out
 
 
@@ -346,7 +377,7 @@ def hidden_mask(
     if depth is not None:
         with np.errstate(invalid="ignore"):
             tol = cfg.propagate.depth_tolerance + 0.02 * depth_squared(depth)
-            behind = valid_depth(depth) & (depth > zb + tol)
+            behind = depth_valid(depth) & (depth > zb + tol)
         sil = sil & ~behind
     area = float(sil.sum())
     if area == 0 or (not held and float((sil & hand).sum()) < cfg.hidden_behind_hand * area):

@@ -20,7 +20,7 @@ def test_rectangles_cover_exactly_the_ellipse_kernel() -> None:
 
 def test_dilate_mask_equals_the_ellipse_dilation() -> None:
     rng = np.random.default_rng(3)
-    for r in (3, 6, 25):
+    for r in (1, 2, 3, 6, 12, 25, 40):
         for _ in range(5):
             m = np.zeros((120, 160), dtype=bool)
             m[rng.integers(0, 120, 30), rng.integers(0, 160, 30)] = True  # scattered pixels, some at the border

@@ -94,3 +94,16 @@ def test_depth_cache_serves_cached_frames_and_loads_the_rest() -> None:
     rgb1 = np.full((2, 3, 3), 9, np.uint8)
     rr = _with_frame_cache(rec, {}, {1: rgb1})
     assert rr.rgb(1) is rgb1 and int(rr.rgb(2).max()) == 0
+
+
+def test_depth_valid_is_valid_depth_and_shared_for_frozen_images() -> None:
+    from ditto_core.camera import valid_depth
+    from ditto_core.segment.propagate import depth_valid
+
+    d = np.array([[0.5, np.nan, 0.0], [np.inf, -1.0, 2.0]], np.float32)
+    assert (depth_valid(d) == valid_depth(d)).all() and not depth_valid(d).flags.writeable
+    d[0, 0] = np.nan  # writeable: computed on every call, so it follows the write
+    assert not depth_valid(d)[0, 0]
+    f = freeze_depth(d)
+    assert depth_valid(f) is depth_valid(f) and (depth_valid(f) == valid_depth(d)).all()
+    assert depth_valid(f) is not depth_squared(f)  # one cache entry per kind
