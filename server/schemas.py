@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from ditto_core.documents import IntrinsicsDoc
 from storage.models import JobKind, JobStatus
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "SegmentRequest",
     "ExtractRequest",
     "TrajectoryPublic",
+    "TaskPublic",
     "LiveCreate",
     "LivePublic",
     "WarpRequest",
@@ -39,13 +41,10 @@ class _Public(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
-class IntrinsicsPublic(_Public):
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
+class IntrinsicsPublic(IntrinsicsDoc):
+    """Pinhole intrinsics in pixels, as in the TRAJ/WARPED documents (read from a Demo or LiveScene row)."""
+
+    model_config = ConfigDict(from_attributes=True, extra="forbid")
 
 
 class DemoPublic(_Public):
@@ -140,6 +139,13 @@ class TrajectoryPublic(_Public):
     metrics: dict[str, Any]
     document: dict[str, Any] = Field(description="the TRAJ document (ditto_core.documents.TrajDocument)")
     created_at: datetime
+
+
+class TaskPublic(BaseModel):
+    """A DITTO-Sim task a simulated live scene can be generated for (``ditto_core.scenes.TASKS``)."""
+
+    name: str
+    description: str
 
 
 class LiveCreate(BaseModel):

@@ -27,6 +27,7 @@ __all__ = [
     "start_warp",
     "start_run",
     "start_live_scene",
+    "list_tasks",
 ]
 
 API = "/api/v1"
@@ -122,5 +123,15 @@ def start_run(session: Session, body: schemas.RunCreate, *, backend: JobBackend)
     return create_job(session, backend=backend, kind=JobKind.RUN, params=body.model_dump(mode="json"))
 
 
+def list_tasks() -> list[schemas.TaskPublic]:
+    from ditto_core.scenes import TASK_DESCRIPTIONS, TASKS
+
+    return [schemas.TaskPublic(name=t, description=TASK_DESCRIPTIONS[t]) for t in TASKS]
+
+
 def start_live_scene(session: Session, body: schemas.LiveCreate, *, backend: JobBackend) -> Job:
+    """A simulated live scene job; an unknown task is refused (InvalidConfig, 422) before any job exists."""
+    from ditto_core.scenes import check_task
+
+    check_task(body.task)
     return create_job(session, backend=backend, kind=JobKind.LIVE_SCENE, params=body.model_dump(mode="json"))

@@ -302,7 +302,12 @@ def test_warp_onto_a_simulated_live_scene(page: Page, live_server: LiveServer, t
         uploaded["source"] == "upload"
         and f"Live scene {uploaded['id']}" in page.locator("[data-testid=live-info]").inner_text()
     )
-    # A simulated scene of the task (a seed far from the demo's scene).
+    # A simulated scene of the task (a seed far from the demo's scene); the choices are the server's tasks.
+    tasks = [t["name"] for t in api_get(live_server, "tasks")]
+    page.wait_for_function(
+        "(n) => document.querySelectorAll('[data-testid=live-task] option').length === n", arg=len(tasks)
+    )
+    assert page.locator("[data-testid=live-task] option").all_inner_texts() == tasks
     page.select_option("[data-testid=live-task]", TASK)
     page.fill("[data-testid=live-seed]", str(LIVE_SEED))
     page.click("[data-testid=live-simulate]")

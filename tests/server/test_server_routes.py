@@ -204,6 +204,18 @@ def test_live_json_validation_errors_look_like_every_other_bodys(client: TestCli
     assert ref["loc"][0] == "body" and set(err) == set(ref) | {"ctx"}
 
 
+
+def test_tasks_are_the_cores_and_an_unknown_one_is_refused_at_once(client: TestClient) -> None:
+    from ditto_core.scenes import TASK_DESCRIPTIONS, TASKS
+
+    r = client.get("/api/v1/tasks")
+    assert r.status_code == 200
+    assert r.json() == [{"name": t, "description": TASK_DESCRIPTIONS[t]} for t in TASKS]
+    r = client.post("/api/v1/live", json={"task": "bogus", "seed": 0})
+    assert (r.status_code, r.json()["detail"]) == (422, f"unknown task 'bogus'; valid tasks are {', '.join(TASKS)}")
+    assert client.get("/api/v1/jobs").json() == []
+
+
 def test_segment_box_corners_are_ordered(client: TestClient, demo: dict) -> None:
     r = client.post(f"/api/v1/demos/{demo['id']}/segment", json={"boxes": [{"frame": 0, "box": [20, 15, 2, 3]}]})
     assert r.status_code == 202 and r.json()["params"]["boxes"][0]["box"] == [2.0, 3.0, 20.0, 15.0]

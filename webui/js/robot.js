@@ -8,19 +8,6 @@ import { dropZone } from "./demos.js";
 import { followJob, showJob } from "./jobs.js";
 import { resultId } from "./trajectory.js";
 
-// The ten tasks of the paper (appendix, task list); the server's list wins when it has one.
-export const TASKS = [
-  "coke_tray",
-  "sponge_tray",
-  "tennisball",
-  "cleanup_box",
-  "paperroll",
-  "hanoi_ring",
-  "plug_charger",
-  "pour_cup",
-  "cabinet_open",
-  "drawer_open",
-];
 export const PHASES = ["warp", "grasp", "motion", "task"];
 
 const resolve = (job, fallback) =>
@@ -44,9 +31,14 @@ export function robotPanel(ctx) {
 
   const liveInfo = h("div", { class: "live-info", "data-testid": "live-info" });
   const liveBar = progressBar("live-progress");
-  const taskSel = h("select", { "data-testid": "live-task" }, ...TASKS.map((t) => h("option", { value: t }, t)));
-  if (ctx.demo.task && TASKS.includes(ctx.demo.task)) taskSel.value = ctx.demo.task;
-  else if (ctx.demo.task) taskSel.prepend(h("option", { value: ctx.demo.task, selected: true }, ctx.demo.task));
+  // The tasks the server can simulate (GET /tasks, the paper's ten); the demo's own task is preselected.
+  const taskSel = h("select", { "data-testid": "live-task" });
+  get("tasks")
+    .then((tasks) => {
+      taskSel.replaceChildren(...tasks.map((t) => h("option", { value: t.name, title: t.description }, t.name)));
+      if (tasks.some((t) => t.name === ctx.demo.task)) taskSel.value = ctx.demo.task;
+    })
+    .catch(showError);
   const seed = h("input", { type: "number", value: "1", min: "0", step: "1", class: "seed", "data-testid": "live-seed", title: "scene seed" });
   const simBtn = h("button", { type: "button", "data-testid": "live-simulate" }, "Generate simulated scene");
 

@@ -86,6 +86,12 @@ async def create_live(request: Request, state: StateDep) -> schemas.LivePublic |
     return await run_in_threadpool(_read)
 
 
+@router.get("/tasks", response_model=list[schemas.TaskPublic])
+def list_tasks() -> list[schemas.TaskPublic]:
+    """The tasks ``POST /live`` can simulate, in the paper's order."""
+    return svc.list_tasks()
+
+
 @router.get("/live", response_model=list[schemas.LivePublic])
 def list_live(session: SessionDep) -> list[schemas.LivePublic]:
     return svc.list_live(session)
