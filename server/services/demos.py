@@ -12,8 +12,8 @@ from server import schemas
 from server.errors import Conflict, NotFound, RequestInvalid
 from server.services import media
 from server.services.cache import BodyCache, Cached, etag_of
-from server.services.lookup import get_or_404
-from storage.blobs import BlobNotFound, BlobStore, NewBlobs
+from server.services.lookup import get_or_404, read_blob_or_404
+from storage.blobs import BlobStore, NewBlobs
 from storage.db import Database
 from storage.gc import schedule_gc
 from storage.models import Demo, Frame, Mask, MaskSource, utcnow
@@ -107,11 +107,7 @@ def frame_thumbnail(db: Database, blobs: BlobStore, cache: BodyCache, demo_id: i
     hit = cache.get(("blob", sha))
     if hit is not None:
         return hit
-    try:
-        data = blobs.read(sha)
-    except BlobNotFound:
-        raise NotFound(f"blob {sha[:12]}… is missing from the blob store") from None
-    item = Cached(body=data, etag=f'"{sha}"')
+    item = Cached(body=read_blob_or_404(blobs, sha), etag=f'"{sha}"')
     cache.put(("blob", sha), item)
     return item
 

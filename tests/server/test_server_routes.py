@@ -216,6 +216,24 @@ def test_tasks_are_the_cores_and_an_unknown_one_is_refused_at_once(client: TestC
     assert client.get("/api/v1/jobs").json() == []
 
 
+
+@pytest.mark.parametrize("what", ["rgb", "thumbnail"])  # a route's blob and the cached hot read
+def test_a_blob_missing_from_the_store_is_a_404_that_says_so(
+    client: TestClient, settings: Settings, demo: dict, what: str
+) -> None:
+    (frame,) = [f for f in client.get(f"/api/v1/demos/{demo['id']}/frames").json() if f["index"] == 2]
+    from storage.blobs import BlobStore
+    from storage.models import Frame
+
+    state = client.app.state.ditto  # type: ignore[attr-defined]
+    with state.db.read() as s:
+        row = s.query(Frame).filter_by(demo_id=demo["id"], index=2).one()
+        sha = row.rgb_sha if what == "rgb" else row.thumb_sha
+    BlobStore(settings.blob_dir).path(sha).unlink()
+    r = client.get(frame[f"{what}_url"])
+    assert (r.status_code, r.json()["detail"]) == (404, f"blob {sha[:12]}… is missing from the blob store")
+
+
 def test_segment_box_corners_are_ordered(client: TestClient, demo: dict) -> None:
     r = client.post(f"/api/v1/demos/{demo['id']}/segment", json={"boxes": [{"frame": 0, "box": [20, 15, 2, 3]}]})
     assert r.status_code == 202 and r.json()["params"]["boxes"][0]["box"] == [2.0, 3.0, 20.0, 15.0]

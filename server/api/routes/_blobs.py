@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from fastapi import Request, Response
 
-from server.errors import NotFound
 from server.services.cache import Cached, etag_matches
-from storage.blobs import BlobNotFound, BlobStore
+from server.services.lookup import read_blob_or_404
+from storage.blobs import BlobStore
 
 __all__ = ["blob_response", "cached_response", "IMAGE_RESPONSES", "IMMUTABLE", "REVALIDATE"]
 
@@ -33,11 +33,7 @@ def blob_response(
     hdrs = {"ETag": etag, "Cache-Control": cache, **(headers or {})}
     if etag_matches(request.headers.get("if-none-match"), etag):
         return Response(status_code=304, headers=hdrs)
-    try:
-        data = blobs.read(sha)
-    except BlobNotFound:
-        raise NotFound(f"blob {sha[:12]}… is missing from the blob store") from None
-    return Response(content=data, media_type=media_type, headers=hdrs)
+    return Response(content=read_blob_or_404(blobs, sha), media_type=media_type, headers=hdrs)
 
 
 def cached_response(request: Request, item: Cached, media_type: str, cache_control: str) -> Response:
