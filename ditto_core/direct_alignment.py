@@ -152,6 +152,8 @@ def refine_motion_direct(
     support_a: np.ndarray | None = None,
     support_b: np.ndarray | None = None,
     support_weight: float = 1.0,
+    support_photometric: float | None = None,
+    photometric: float = 1.0,
 ) -> DirectRefinement:
     """Refine the object motion ``T_b_a`` (a -> b, camera frames, one camera ``K``) on the images themselves.
 
@@ -172,6 +174,11 @@ def refine_motion_direct(
             with their residual weights scaled by ``support_weight``, and count only where they project inside
             ``support_b`` (the object's pixels: inside ``mask_b``). A small weight lets the support decide only
             what the object's own pixels leave unobserved (the turn of a plain ring about its axis).
+        support_photometric: the support pixels' factor in the photometric term instead of ``support_weight``
+            (None: the same); 0 = the support joins the point-to-plane term only (its grey values are left out,
+            also from the photometric term's robust scale): a textureless hand's grey values are its shading,
+            which changes as it turns under the lights.
+        photometric: the object pixels' factor in the photometric term (0: point-to-plane only).
 
     Returns:
         :class:`DirectRefinement`; ``T_b_a`` is the input unchanged when fewer than 6 pixels can be used.
@@ -185,7 +192,8 @@ def refine_motion_direct(
     vd_a = valid_depth(depth_a)
     ma &= vd_a
     M = np.asarray(T_b_a, dtype=np.float64).copy()
-    if ma.sum() < 6 or mb.sum() < 6:
+    has_support = support_a is not None and support_b is not None and support_weight > 0
+    if not has_support and (ma.sum() < 6 or mb.sum() < 6):
         return DirectRefinement(M, int(ma.sum()), 0, 0, 1.0, 0.0)
     rng = np.random.default_rng(seed)
     va, ua = np.nonzero(ma)
@@ -194,7 +202,8 @@ def refine_motion_direct(
         va, ua = va[keep], ua[keep]
     n_obj = len(va)
     sa, sb = ma, np.zeros_like(mb)
-    if support_a is not None and support_b is not None and support_weight > 0:
+    if has_support:
+        assert support_a is not None and support_b is not None
         sa = eroded(support_a) & ~ma & vd_a
         sb = eroded(support_b) & ~mb
         vs, us = np.nonzero(sa)
@@ -202,8 +211,16 @@ def refine_motion_direct(
             keep = np.sort(rng.choice(len(vs), size=max_pixels, replace=False))
             vs, us = vs[keep], us[keep]
         va, ua = np.concatenate([va, vs]), np.concatenate([ua, us])
+        if len(va) < 6:
+            return DirectRefinement(M, len(va), 0, 0, 1.0, 0.0)
     pix_w = np.ones(len(va))
     pix_w[n_obj:] = support_weight
+    # photometric weights: the support's own factor (0: the support joins the geometric term only)
+    pix_p = pix_w.copy()
+    pix_p[:n_obj] = photometric
+    if support_photometric is not None:
+        pix_p[n_obj:] = support_photometric
+    photo_all = bool(np.all(pix_p == pix_w))
     X = lift_pixels(np.stack([ua, va], axis=1), depth_a[va, ua], K)
     # work on crops: b's around its mask (the projections must land inside it anyway), a's around its mask
     pad = int(np.ceil(3 * max(sigmas))) + 2
@@ -243,14 +260,20 @@ def refine_motion_direct(
             if used < 6:
                 break
             u, v, Y, z, Iao, Fs, pw = u[ok], v[ok], Y[ok], z[ok], Ia[ok], Fs[ok], pix_w[ok]
-            r = Fs[:, 0].astype(np.float64) - (gain * Iao + bias)
-            Gx, Gy = Fs[:, 1], Fs[:, 2]
-            Jp = np.stack([Gx * fx / z, Gy * fy / z, -(Gx * fx * Y[:, 0] + Gy * fy * Y[:, 1]) / z**2], axis=1)
-            J = np.concatenate([_cross(Y, Jp), Jp, -Iao[:, None], -np.ones((used, 1))], axis=1)
-            w = _huber_weights(r) * pw
-            Jw = J * w[:, None]
-            H = Jw.T @ J
-            g = Jw.T @ r
+            H, g = np.zeros((8, 8)), np.zeros(8)
+            ph = slice(None) if photo_all else pix_p[ok] > 0  # the pixels of the photometric term
+            Fp, Yp, zp, Iap = Fs[ph], Y[ph], z[ph], Iao[ph]
+            if len(zp) >= 6:
+                r = Fp[:, 0].astype(np.float64) - (gain * Iap + bias)
+                Gx, Gy = Fp[:, 1], Fp[:, 2]
+                Jp = np.stack([Gx * fx / zp, Gy * fy / zp, -(Gx * fx * Yp[:, 0] + Gy * fy * Yp[:, 1]) / zp**2], axis=1)
+                J = np.concatenate([_cross(Yp, Jp), Jp, -Iap[:, None], -np.ones((len(zp), 1))], axis=1)
+                w = _huber_weights(r) * (pw if photo_all else pix_p[ok][ph])
+                Jw = J * w[:, None]
+                H = Jw.T @ J
+                g = Jw.T @ r
+            else:  # no photometric pixels: gain and bias stay
+                H[6, 6] = H[7, 7] = 1.0
             if P is not None and Nrm is not None:
                 Pb = _sample(P, u, v).astype(np.float64)
                 Nb = _sample(Nrm, u, v).astype(np.float64)

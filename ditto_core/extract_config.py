@@ -97,6 +97,8 @@ class ExtractConfig:
     # hanoi_ring, sponge_tray demos 0-4, where the support helps) <= 0.0136 rad; the synthetic hand sliding
     # 0.045 rad/frame 0.035-0.145; pour_cup's mug turning in the hand up to 0.06 (and one 0.28) on some steps.
     refine_hand_gate: float | None = 0.02
+    # XXX hand photometric factor
+    refine_hand_photometric: float = 0.0
     refine_hand_gate_pixels: int = 1000
     # Accept a refinement only if a residual it did not optimise does not get worse: the correlation of a's
     # interior pixels (>= 5 px inside the masks, the refinement's own sample left out) with b at their

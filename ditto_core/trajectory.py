@@ -40,6 +40,8 @@ __all__ = [
 ]
 
 Progress = Callable[[float, str], None]
+import os
+SUPPORT_P = bool(os.environ.get("XACC_SUPPORT_P"))
 
 
 def hand_position(
@@ -267,7 +269,7 @@ def extract_trajectory(
         ga, gb = _gray(ra), _gray(rb)
 
         def attempt(
-            ma: np.ndarray, mb: np.ndarray, check: tuple[np.ndarray, np.ndarray], support: dict[str, Any] | None = None
+            ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *, check: tuple[np.ndarray, np.ndarray]
         ) -> np.ndarray | None:
             """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
             t = time.perf_counter()
@@ -287,38 +289,63 @@ def extract_trajectory(
                     return None
             return ref.T_b_a
 
-        def with_hand_masks() -> tuple[np.ndarray, np.ndarray]:
+        def hand_masks() -> tuple[np.ndarray, np.ndarray]:
             ha, hb = recording.mask(MaskKind.HAND, fa), recording.mask(MaskKind.HAND, fb)
             assert ha is not None and hb is not None
-            return ma | ha, mb | hb
+            return ha, hb
 
-        if _core_pixels(ma) < cfg.refine_min_pixels:
+        def hand_region(ma: np.ndarray, mb: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+            """The object with the hand holding it: the hand's pixels as the refinement's support at ``weight``
+            (its photometric term at ``cfg.refine_hand_photometric`` of that), or, with that factor at 1 and
+            weight 1, as part of the object's region."""
+            ha, hb = hand_masks()
+            if weight == 1.0 and cfg.refine_hand_photometric == 1.0:
+                return ma | ha, mb | hb, {}
+            sup = {"support_a": ha, "support_b": hb, "support_weight": weight}
+            if weight == 1.0 or SUPPORT_P:
+                sup["support_photometric"] = weight * cfg.refine_hand_photometric
+            return ma, mb, sup
+
+        check = (ma, mb)
+        support: dict[str, Any] | None = None
+        tracked_with_hand = False
+        if cfg.refine_hand_photometric != 1.0 and can_add_hand(fa, fb):
+            ha, hb = hand_masks()
+            tracked_with_hand = bool((ma & ha).any() or (mb & hb).any())
+        if tracked_with_hand:
+            # tracked as object and hand: the hand's pixels become the full-weight support of the object's
+            ha, hb = hand_masks()
+            if _core_pixels(ma) < cfg.refine_min_pixels:
+                return M
+            ma, mb, support = hand_region(ma & ~ha, mb & ~hb, 1.0)
+            hand = False
+        elif _core_pixels(ma) < cfg.refine_min_pixels:
             if not hand:
                 return M
             # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
-            ma, mb = with_hand_masks()
+            ha, hb = hand_masks()
+            check = (ma | ha, mb | hb)
             hand = False
-            if _core_pixels(ma) < cfg.refine_min_pixels:
+            if _core_pixels(check[0]) < cfg.refine_min_pixels:
                 return M
-        support = None
-        if hand and cfg.refine_hand_support > 0:
+            ma, mb, support = hand_region(ma, mb, 1.0)
+        elif hand and cfg.refine_hand_support > 0:
             # the hand holding the object joins with a small weight: it decides what the object's own pixels leave
             # unobserved (a plain ring's or a streaked roll's turn about its axis), hardly anything else
-            ha, hb = recording.mask(MaskKind.HAND, fa), recording.mask(MaskKind.HAND, fb)
-            support = {"support_a": ha, "support_b": hb, "support_weight": cfg.refine_hand_support}
-        out = attempt(ma, mb, (ma, mb), support)
-        if support is not None and out is not None and out is not M and cfg.refine_hand_gate is not None:
+            support = hand_region(ma, mb, cfg.refine_hand_support)[2]
+        out = attempt(ma, mb, support, check=check)
+        if support and hand and out is not None and out is not M and cfg.refine_hand_gate is not None:
             # the support assumes a rigid grasp: keep it only where the hand's own motion agrees with the result
-            assert ha is not None and hb is not None
+            ha, hb = hand_masks()
             t = time.perf_counter()
             slip = hand_slip(ga, da, ha, gb, db, hb, K, out, seed, cfg)
             timings["refine"] += time.perf_counter() - t
             if not slip <= cfg.refine_hand_gate:  # the hand moved otherwise (or showed too little to tell)
-                out = attempt(ma, mb, (ma, mb))
+                out = attempt(ma, mb, check=(ma, mb))
                 hand = False  # nor is it a rigid extension of the object for the fallback below
         if out is None and hand and cfg.refine_hand_fallback:
             # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
-            out = attempt(*with_hand_masks(), (ma, mb))
+            out = attempt(*hand_region(ma, mb, 1.0), check=(ma, mb))
         if out is None:
             disputed.add((fa, fb, with_hand))
             return M
