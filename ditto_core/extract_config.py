@@ -97,7 +97,13 @@ class ExtractConfig:
     # hanoi_ring, sponge_tray demos 0-4, where the support helps) <= 0.0136 rad; the synthetic hand sliding
     # 0.045 rad/frame 0.035-0.145; pour_cup's mug turning in the hand up to 0.06 (and one 0.28) on some steps.
     refine_hand_gate: float | None = 0.02
-    # XXX hand photometric factor
+    # Where the hand joins the refinement at full weight (the object too small to refine alone, a step tracked
+    # on object and hand, the fallback below), its pixels count in the point-to-plane term like the object's but
+    # in the photometric term only at this factor (1: plain object and hand masks' union, as before). The
+    # rendered hand is untextured: its grey values are shading, which changes as it turns under the lights, and
+    # on the hand's ~17 000 pixels that shading outweighs the object's few. Measured on sponge_tray demo 2, 26 -> 29
+    # (the sponge shows 48 pixels after the erosion; refined from the true motion): the union's optimum is
+    # 0.0121 rad off, 0.0107 with the photometric term alone, 0.0009 with the hand in the geometric term only.
     refine_hand_photometric: float = 0.0
     refine_hand_gate_pixels: int = 1000
     # Accept a refinement only if a residual it did not optimise does not get worse: the correlation of a's
@@ -144,6 +150,8 @@ class ExtractConfig:
             raise InvalidConfig(f"refine_hand_support must be >= 0, got {self.refine_hand_support!r}")
         if self.refine_hand_gate is not None and not self.refine_hand_gate > 0:
             raise InvalidConfig(f"refine_hand_gate must be > 0 or None, got {self.refine_hand_gate!r}")
+        if not 0.0 <= self.refine_hand_photometric <= 1.0:
+            raise InvalidConfig(f"refine_hand_photometric must be in [0, 1], got {self.refine_hand_photometric!r}")
         if self.refine_hand_gate_pixels < 6:
             raise InvalidConfig(f"refine_hand_gate_pixels must be >= 6, got {self.refine_hand_gate_pixels!r}")
         if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:

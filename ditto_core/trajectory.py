@@ -40,8 +40,6 @@ __all__ = [
 ]
 
 Progress = Callable[[float, str], None]
-import os
-SUPPORT_P = bool(os.environ.get("XACC_SUPPORT_P"))
 
 
 def hand_position(
@@ -269,8 +267,9 @@ def extract_trajectory(
         ga, gb = _gray(ra), _gray(rb)
 
         def attempt(
-            ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *, check: tuple[np.ndarray, np.ndarray]
-        ) -> np.ndarray | None:
+            ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
+            check: tuple[np.ndarray, np.ndarray],
+        ) -> np.ndarray | None:  # fmt: skip
             """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
             t = time.perf_counter()
             ref = refine_motion_direct(
@@ -294,30 +293,26 @@ def extract_trajectory(
             assert ha is not None and hb is not None
             return ha, hb
 
-        def hand_region(ma: np.ndarray, mb: np.ndarray, weight: float) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-            """The object with the hand holding it: the hand's pixels as the refinement's support at ``weight``
-            (its photometric term at ``cfg.refine_hand_photometric`` of that), or, with that factor at 1 and
-            weight 1, as part of the object's region."""
+        def hand_region(ma: np.ndarray, mb: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+            """The object (masks in a and b) with the hand holding it at full weight: the hand's pixels join the
+            point-to-plane term like the object's and the photometric term at ``cfg.refine_hand_photometric``
+            (1: simply the object and hand masks' union)."""
             ha, hb = hand_masks()
-            if weight == 1.0 and cfg.refine_hand_photometric == 1.0:
+            if cfg.refine_hand_photometric == 1.0:
                 return ma | ha, mb | hb, {}
-            sup = {"support_a": ha, "support_b": hb, "support_weight": weight}
-            if weight == 1.0 or SUPPORT_P:
-                sup["support_photometric"] = weight * cfg.refine_hand_photometric
-            return ma, mb, sup
+            sup = {"support_a": ha, "support_b": hb, "support_weight": 1.0}
+            return ma, mb, {**sup, "support_photometric": cfg.refine_hand_photometric}
 
         check = (ma, mb)
         support: dict[str, Any] | None = None
-        tracked_with_hand = False
-        if cfg.refine_hand_photometric != 1.0 and can_add_hand(fa, fb):
-            ha, hb = hand_masks()
-            tracked_with_hand = bool((ma & ha).any() or (mb & hb).any())
-        if tracked_with_hand:
-            # tracked as object and hand: the hand's pixels become the full-weight support of the object's
+        # the step was tracked on object and hand (pair_masks: asked for, or the object nearly hidden)
+        tracked_with_hand = with_hand or any(tracking_mask(recording, f, cfg.min_object_pixels)[1] for f in (fa, fb))
+        if tracked_with_hand and cfg.refine_hand_photometric != 1.0 and can_add_hand(fa, fb):
+            # the hand's pixels become the full-weight support of the object's (photometric: refine_hand_photometric)
             ha, hb = hand_masks()
             if _core_pixels(ma) < cfg.refine_min_pixels:
                 return M
-            ma, mb, support = hand_region(ma & ~ha, mb & ~hb, 1.0)
+            ma, mb, support = hand_region(ma & ~ha, mb & ~hb)
             hand = False
         elif _core_pixels(ma) < cfg.refine_min_pixels:
             if not hand:
@@ -328,11 +323,12 @@ def extract_trajectory(
             hand = False
             if _core_pixels(check[0]) < cfg.refine_min_pixels:
                 return M
-            ma, mb, support = hand_region(ma, mb, 1.0)
+            ma, mb, support = hand_region(ma, mb)
         elif hand and cfg.refine_hand_support > 0:
             # the hand holding the object joins with a small weight: it decides what the object's own pixels leave
             # unobserved (a plain ring's or a streaked roll's turn about its axis), hardly anything else
-            support = hand_region(ma, mb, cfg.refine_hand_support)[2]
+            ha, hb = hand_masks()
+            support = {"support_a": ha, "support_b": hb, "support_weight": cfg.refine_hand_support}
         out = attempt(ma, mb, support, check=check)
         if support and hand and out is not None and out is not M and cfg.refine_hand_gate is not None:
             # the support assumes a rigid grasp: keep it only where the hand's own motion agrees with the result
@@ -345,7 +341,7 @@ def extract_trajectory(
                 hand = False  # nor is it a rigid extension of the object for the fallback below
         if out is None and hand and cfg.refine_hand_fallback:
             # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
-            out = attempt(*hand_region(ma, mb, 1.0), check=(ma, mb))
+            out = attempt(*hand_region(ma, mb), check=(ma, mb))
         if out is None:
             disputed.add((fa, fb, with_hand))
             return M

@@ -233,8 +233,9 @@ def test_extraction_passes_the_hand_as_support(monkeypatch: pytest.MonkeyPatch) 
     if not all(rec.mask(MaskKind.HAND, f) is not None for f in range(2, 7)):
         pytest.skip("the synthetic sequence has no hand masks")
     trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5))
-    # every step's first attempt (object + support); a rejected one's retry on object and hand has none
-    assert seen.count(0.1) >= 4 and set(seen) <= {0.1, None}, seen
+    # every step's first attempt (object + support); a rejected one's retry on object and hand has the hand at
+    # full weight (refine_hand_photometric), a gated one's on the object alone none
+    assert seen.count(0.1) >= 4 and set(seen) <= {0.1, 1.0, None}, seen
     seen.clear()
     trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine_hand_support=0.0))
     assert seen and all(w is None for w in seen), seen
@@ -294,3 +295,62 @@ def test_a_sliding_hand_is_not_used_as_support(monkeypatch: pytest.MonkeyPatch) 
     assert len(slips) >= 6 and max(slips) < gate / 4, slips
     kept = trajectory.extract_trajectory(rigid.recording, trajectory.ExtractConfig(refine_hand_gate=None))
     np.testing.assert_allclose(np.asarray(held.poses()), np.asarray(kept.poses()), atol=1e-12)
+
+
+def test_a_geometric_only_support_ignores_its_grey_values() -> None:
+    """With ``support_photometric=0`` the support (the plain end of the cylinder, the hand) joins the point-to-plane
+    term only: a shading change on it in b (a ramp of up to 60 grey levels, as a turning, untextured hand under a
+    lamp shows, away from the object) leaves the result bit-identical, while in the photometric term at full weight it moves it; the
+    object's texture still recovers the spin."""
+    phi, split = 0.08, -0.03
+    ga, da, full_a = _cylinder(0.0, 1, plain_below=split)
+    gb, db, full_b = _cylinder(phi, 2, plain_below=split)
+    x = (np.arange(K.width) - K.cx) / K.fx * Z0
+    plain = (x < split - 0.01)[None, :]
+    obj_a, obj_b, sup_a, sup_b = full_a & ~plain, full_b & ~plain, full_a & plain, full_b & plain
+    far = (x < split - 0.03)[None, :]  # 13+ px from the object: beyond the blurs' reach into the object's pixels
+    ramp = np.where(sup_b & far, 60.0 * np.linspace(0.0, 1.0, K.height)[:, None], 0.0).astype(np.float32)
+    true = _spin(phi)
+    start = _spin(0.02) @ true
+    pts, _ = lift_depth(da, K, obj_a)
+    c = pts.mean(axis=0)
+
+    def refine(gray_b: np.ndarray, photometric: float | None) -> DirectRefinement:
+        return refine_motion_direct(ga, da, obj_a, gray_b, db, obj_b, K, start, support_a=sup_a, support_b=sup_b,
+                                    support_weight=1.0, support_photometric=photometric)  # fmt: skip
+
+    geo, geo_shaded = refine(gb, 0.0), refine(gb + ramp, 0.0)
+    np.testing.assert_array_equal(geo.T_b_a, geo_shaded.T_b_a)
+    assert geo.pixels > refine_motion_direct(ga, da, obj_a, gb, db, obj_b, K, start).pixels  # the support took part
+    r_geo, t_geo = motion_change(geo.T_b_a, true, c)
+    assert r_geo < 0.006 and t_geo < 0.001, (r_geo, t_geo)
+    both, both_shaded = refine(gb, None), refine(gb + ramp, None)
+    assert motion_change(both.T_b_a, both_shaded.T_b_a, c)[0] > 1e-4  # the test can fail: the ramp matters there
+
+
+def test_a_too_small_object_is_refined_with_the_hand_in_the_geometric_term(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An object with fewer than ``refine_min_pixels`` core pixels is refined with the hand holding it at full
+    weight: the object's masks with the hand as support at weight 1 and photometric factor
+    ``refine_hand_photometric`` (0); at 1 it is the old object and hand masks' union without a support."""
+    seq = small_sequence(seed=3)
+    rec = seq.recording
+    calls: list[tuple[float | None, float | None, int]] = []
+    original = trajectory.refine_motion_direct
+
+    def spy(*args, **kw):  # type: ignore[no-untyped-def]
+        sup = kw.get("support_a") is not None
+        calls.append((kw.get("support_weight") if sup else None, kw.get("support_photometric"), int(args[2].sum())))
+        return original(*args, **kw)
+
+    monkeypatch.setattr(trajectory, "refine_motion_direct", spy)
+    if not all(rec.mask(MaskKind.HAND, f) is not None for f in range(2, 7)):
+        pytest.skip("the synthetic sequence has no hand masks")
+    objects = {int(rec.mask(MaskKind.OBJECT, f).sum()) for f in range(2, 7)}  # type: ignore[union-attr]
+    # the object's cores (2702-3180 px after the erosion) are below 3500, object and hand's (>= 5094) above
+    cfg = trajectory.ExtractConfig(frames=5, refine_min_pixels=3500)
+    trajectory.extract_trajectory(rec, cfg)
+    assert calls and all(c[:2] == (1.0, 0.0) and c[2] in objects for c in calls), calls
+    calls.clear()
+    trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine_min_pixels=3500,
+                                                                 refine_hand_photometric=1.0))  # fmt: skip
+    assert calls and all(c[0] is None and c[2] > max(objects) for c in calls), calls
