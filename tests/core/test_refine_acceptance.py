@@ -299,9 +299,9 @@ def test_a_sliding_hand_is_not_used_as_support(monkeypatch: pytest.MonkeyPatch) 
 
 def test_a_geometric_only_support_ignores_its_grey_values() -> None:
     """With ``support_photometric=0`` the support (the plain end of the cylinder, the hand) joins the point-to-plane
-    term only: a shading change on it in b (a ramp of up to 60 grey levels, as a turning, untextured hand under a
-    lamp shows, away from the object) leaves the result bit-identical, while in the photometric term at full weight it moves it; the
-    object's texture still recovers the spin."""
+    term only: a shading change on it in b (a ramp of up to 60 grey levels away from the object, as a turning,
+    untextured hand under a lamp shows) leaves the result bit-identical, while in the photometric term at full
+    weight it moves it; the object's texture still recovers the spin."""
     phi, split = 0.08, -0.03
     ga, da, full_a = _cylinder(0.0, 1, plain_below=split)
     gb, db, full_b = _cylinder(phi, 2, plain_below=split)
