@@ -82,3 +82,24 @@ def test_benchmark_episode_with_hand_occlusion(tmp_path) -> None:
     # +-2 frames is the target at 640x480 (docs/segmentation.md); this quarter-size render allows one more
     assert abs(r["t_start_error"]) <= 2 and abs(r["t_stop_error"]) <= 3
     assert r["hand_free_reported"] == 1.0
+    # the per-frame times exclude the recording's start-up (its hand detector's), reported apart
+    n = r["frames"]
+    assert 0 <= r["startup_cpu_seconds"] < r["total_cpu_seconds"] and 0 <= r["startup_seconds"] < r["total_seconds"]
+    assert r["cpu_seconds_per_frame"] * n + r["startup_cpu_seconds"] == pytest.approx(r["total_cpu_seconds"])
+    assert r["seconds_per_frame"] * n + r["startup_seconds"] == pytest.approx(r["total_seconds"])
+
+
+def test_warm_up_leaves_the_start_up_to_the_detector_alone(synth_demo, synth_result) -> None:
+    """After ``warm_up`` (mediapipe's import, its models' first run), a recording's start-up is its detector's
+    creation only, and the masks are the same as without it (warm_up's detector is thrown away, each recording
+    gets a fresh one)."""
+    from ditto_core.segment import warm_up
+
+    rec, _ = synth_demo
+    warm_up()
+    res = segment_recording(rec)
+    again = synth_result
+    rep = res.report
+    assert 0 <= rep.startup_seconds < rep.seconds and rep.startup_cpu_seconds < 0.5
+    for kind in MaskKind:
+        assert all(np.array_equal(res.masks[kind][i], again.masks[kind][i]) for i in res.masks[kind])
