@@ -29,7 +29,7 @@ from ditto_core.segment.articulated import apply_split, refine_poses, split_part
 from ditto_core.segment.boundary import fill_dropouts, hand_band
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector, warm_up_detector
-from ditto_core.segment.prompts import Prompt, refine_mask
+from ditto_core.segment.prompts import Prompt, check_prompts, refine_mask
 from ditto_core.segment.propagate import (
     ColorModel,
     color_reclaim,
@@ -99,12 +99,14 @@ def segment_recording(
         :class:`SegmentationResult` with masks for every frame of all three kinds.
 
     Raises:
+        InvalidConfig: a prompt on a frame the recording lacks or off its image (:func:`check_prompts`).
         SegmentationFailed: no segment stands on the table in frame 0 and no prompt names the object.
     """
     cfg = config or SegmentConfig()
     t0 = time.perf_counter()
     n = recording.num_frames
     K = recording.intrinsics
+    check_prompts(prompts, num_frames=n, width=K.width, height=K.height)
     rng = np.random.default_rng(cfg.seed)
     warnings: list[str] = []
 

@@ -21,7 +21,7 @@ from ditto_core.errors import InvalidConfig
 from ditto_core.recording import MaskKind
 from ditto_core.segment.tabletop import Tabletop, depth_edges
 
-__all__ = ["Prompt", "parse_prompt", "refine_mask"]
+__all__ = ["Prompt", "parse_prompt", "check_prompts", "refine_mask"]
 
 
 @dataclass(frozen=True)
@@ -96,6 +96,33 @@ def _continuous_region(depth: np.ndarray, u: float, v: float, radius: int) -> np
     vi = int(np.clip(round(v), 0, shape[0] - 1))
     lab0 = lab[vi, ui]
     return (lab == lab0) if lab0 > 0 else _disk(shape, u, v, 5)
+
+
+
+def check_prompts(
+    prompts: Sequence[Prompt], *, num_frames: int, width: int, height: int, label: str = "the recording"
+) -> None:
+    """Refuse prompts that cannot refer to the recording: on a frame it lacks, a point off its ``width`` x
+    ``height`` image (0 <= u < width, 0 <= v < height, pixels), a box without area or not overlapping it (a
+    box drawn past an edge is fine). ``label`` names the recording in the messages.
+
+    Raises:
+        InvalidConfig: the first such prompt, with what was expected.
+    """
+    for p in prompts:
+        if not 0 <= p.frame < num_frames:
+            raise InvalidConfig(f"prompt on frame {p.frame}, but {label} has frames 0..{num_frames - 1}")
+        if p.point is not None:
+            u, v = p.point
+            if not (0 <= u < width and 0 <= v < height):
+                raise InvalidConfig(f"point ({u:g}, {v:g}) on frame {p.frame} is outside the {width}x{height} image")
+        if p.box is not None:
+            u0, v0, u1, v1 = p.box
+            where = f"box ({u0:g}, {v0:g}, {u1:g}, {v1:g}) on frame {p.frame}"
+            if u0 == u1 or v0 == v1:
+                raise InvalidConfig(f"{where} is empty")
+            if not (min(u0, u1) < width and min(v0, v1) < height and max(u0, u1) > 0 and max(v0, v1) > 0):
+                raise InvalidConfig(f"{where} does not overlap the {width}x{height} image")
 
 
 def refine_mask(

@@ -150,25 +150,14 @@ def delete_demo(session: Session, demo_id: int) -> None:
 
 
 def check_segment_request(demo: Demo, body: schemas.SegmentRequest) -> None:
-    """Refuse (422) prompts on frames the demo lacks or off its image, and ``frames`` past its end.
+    """Refuse (422) what the core would refuse (:func:`ditto_core.segment.prompts.check_prompts`: prompts on
+    frames the demo lacks or off its image) and ``frames`` past its end, before any job exists."""
+    from ditto_core.segment.prompts import Prompt, check_prompts
 
-    Points must lie on the image (0 <= x < width, 0 <= y < height, pixels); boxes must have an area and
-    overlap it (a box drawn past an edge is fine).
-    """
-    n, w, h = demo.num_frames, demo.width, demo.height
-    for frame in [p.frame for p in body.points] + [b.frame for b in body.boxes]:
-        if frame >= n:
-            raise RequestInvalid(f"prompt on frame {frame}, but demo {demo.id} has frames 0..{n - 1}")
-    for p in body.points:
-        if not (p.x < w and p.y < h):
-            raise RequestInvalid(f"point ({p.x:g}, {p.y:g}) on frame {p.frame} is outside the {w}x{h} image")
-    for b in body.boxes:
-        x0, y0, x1, y1 = b.box
-        where = f"box ({x0:g}, {y0:g}, {x1:g}, {y1:g}) on frame {b.frame}"
-        if not (x1 > x0 and y1 > y0):
-            raise RequestInvalid(f"{where} is empty")
-        if not (x0 < w and y0 < h and x1 > 0 and y1 > 0):
-            raise RequestInvalid(f"{where} does not overlap the {w}x{h} image")
+    n = demo.num_frames
+    prompts = [Prompt(MaskKind(p.kind), point=(p.x, p.y), positive=p.positive, frame=p.frame) for p in body.points]
+    prompts += [Prompt(MaskKind(b.kind), box=tuple(b.box), frame=b.frame) for b in body.boxes]  # type: ignore[arg-type]
+    check_prompts(prompts, num_frames=n, width=demo.width, height=demo.height, label=f"demo {demo.id}")
     missing = sorted({i for i in body.frames or [] if i >= n})
     if missing:
         raise RequestInvalid(f"frames {missing} requested, but demo {demo.id} has frames 0..{n - 1}")

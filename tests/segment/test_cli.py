@@ -79,3 +79,19 @@ def test_unrecorded_masks_count_as_imported_and_user_timing_wins(tmp_path: Path,
 def test_bad_prompt_is_a_clear_error(episode: Path, capsys) -> None:
     assert main(["segment", str(episode), "--prompt", "cup:1,2"]) == 2
     assert "valid kinds are object, secondary, hand" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "message"),
+    [
+        ("--prompt", "object:9999,1", "point (9999, 1) on frame 0 is outside the 192x144 image"),
+        ("--prompt", "object@16:10,10", "prompt on frame 16, but the recording has frames 0..15"),
+        ("--box", "object:200,150,300,200", "box (200, 150, 300, 200) on frame 0 does not overlap the 192x144 image"),
+    ],
+)
+def test_a_prompt_off_the_recording_is_a_clear_error(
+    episode: Path, capsys, flag: str, value: str, message: str
+) -> None:
+    """Was a ValueError traceback ('zero-size array to reduction operation minimum') for a point off the image."""
+    assert main(["segment", str(episode), flag, value]) == 2
+    assert capsys.readouterr().err.strip() == f"ditto segment: error: {message}"

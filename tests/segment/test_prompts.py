@@ -7,7 +7,7 @@ import pytest
 
 from ditto_core.errors import InvalidConfig
 from ditto_core.recording import MaskKind
-from ditto_core.segment.prompts import Prompt, parse_prompt, refine_mask
+from ditto_core.segment.prompts import Prompt, check_prompts, parse_prompt, refine_mask
 from ditto_core.segment.tabletop import segment_tabletop
 
 from .conftest import real_frame
@@ -67,3 +67,19 @@ def test_parse_prompt() -> None:
         parse_prompt("object:1,2,3")
     with pytest.raises(InvalidConfig, match="cannot be negative"):
         parse_prompt("object-neg:1,2,3,4", box=True)
+
+
+def test_check_prompts_accepts_the_image_and_refuses_what_lies_off_it() -> None:
+    O = MaskKind.OBJECT
+    ok = [Prompt(O, point=(0, 0)), Prompt(O, point=(31.9, 23.9), frame=3), Prompt(O, box=(-5, -5, 2, 2), frame=1)]
+    check_prompts(ok, num_frames=4, width=32, height=24)
+    for prompt, message in [
+        (Prompt(O, point=(32, 5)), "point (32, 5) on frame 0 is outside the 32x24 image"),
+        (Prompt(O, point=(-1, 5)), "point (-1, 5) on frame 0 is outside the 32x24 image"),
+        (Prompt(O, point=(3, 4), frame=4), "prompt on frame 4, but demo 7 has frames 0..3"),
+        (Prompt(O, box=(5, 5, 5, 9)), "box (5, 5, 5, 9) on frame 0 is empty"),
+        (Prompt(O, box=(32, 0, 40, 9)), "box (32, 0, 40, 9) on frame 0 does not overlap the 32x24 image"),
+    ]:
+        with pytest.raises(InvalidConfig) as err:
+            check_prompts([prompt], num_frames=4, width=32, height=24, label="demo 7")
+        assert str(err.value) == message
