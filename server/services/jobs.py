@@ -108,7 +108,7 @@ def retry_job(session: Session, job_id: int, *, backend: JobBackend) -> Job:
     if status not in (JobStatus.FAILED, JobStatus.CANCELLED):
         raise Conflict(f"job {job_id} has status {status.value}; only failed or cancelled jobs can be retried")
     job.status, job.stage, job.progress = JobStatus.QUEUED.value, "queued (retry)", 0.0
-    job.error, job.cancel_requested, job.finished_at, job.started_at = None, False, None, None
+    job.error, job.cancel_requested, job.finished_at, job.started_at, job.worker = None, False, None, None, None
     job.result_type, job.result_id = None, None
     job.backend = backend.name
     session.flush()

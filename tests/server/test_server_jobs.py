@@ -47,6 +47,8 @@ def test_success_failure_and_retry(client: TestClient) -> None:
     )
     r = client.post(f"/api/v1/jobs/{bad}/retry")
     assert r.status_code == 202 and r.json()["status"] == "queued" and r.json()["error"] is None
+    # a queued job names no worker and no start: the last attempt's are gone with its outcome
+    assert (r.json()["worker"], r.json()["started_at"], r.json()["finished_at"]) == (None, None, None)
     job = wait(client, bad)
     assert (job["status"], job["attempts"]) == ("failed", 2)
 
