@@ -174,6 +174,13 @@ class NewBlobs:
             self.created.append(sha)
         return sha
 
+    def put_file(self, path: str | Path) -> str:
+        """Store a copy of the file at ``path``; its digest."""
+        sha, created = self.store.put_file(path)
+        if created:
+            self.created.append(sha)
+        return sha
+
     def discard(self) -> None:
         """Delete the blobs this write created."""
         for sha in self.created:

@@ -391,6 +391,7 @@ def run_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], progres
     shutil.rmtree(out_dir, ignore_errors=True)
     out_dir.mkdir(parents=True)
     video_sha: str | None = None
+    new = NewBlobs(ctx.blobs)  # the video is removed again if its row cannot be written
     try:
         doc = run_on_robot(warped, scene, out_dir=out_dir, progress=progress.sub(0.05, 0.95), demo=demo_view)
         data = doc.model_dump(mode="json") if hasattr(doc, "model_dump") else dict(doc)
@@ -399,8 +400,8 @@ def run_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], progres
             vp = Path(str(video))
             vp = vp if vp.is_absolute() else out_dir / vp
             if vp.is_file():
-                video_sha, _ = ctx.blobs.put_file(vp)
-        with ctx.db.write() as s:
+                video_sha = new.put_file(vp)
+        with new.discarded_on_error(), ctx.db.write() as s:
             run = Run(
                 warp_id=warp_id,
                 success=bool(data.get("success", False)),

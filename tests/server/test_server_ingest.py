@@ -91,3 +91,62 @@ def test_masks_of_a_failed_write_leave_no_blobs(settings: Settings, demo: dict) 
     with ctx.db.read() as s:
         assert s.scalar(select(func.count()).select_from(Mask).where(Mask.kind == "hand")) == 0
     ctx.db.dispose()
+
+
+class _NoProgress:
+    def __call__(self, fraction: float, stage: str) -> None:
+        pass
+
+    def sub(self, lo: float, hi: float) -> _NoProgress:
+        return self
+
+
+def test_a_run_whose_row_cannot_be_written_leaves_no_video_blob(
+    settings: Settings, demo: dict, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The run's MP4 goes into the blob store before its row; when the row fails (here: on purpose; in use: the
+    warp deleted meanwhile) the video is removed again, as for every other import."""
+    import ditto_core.documents
+    import ditto_core.sim
+    import ditto_core.sim.run
+    from server.services import tasks
+    from storage.models import Run, Trajectory, WarpResult
+
+    ctx = context_for(settings)
+    with ctx.db.write() as s:
+        fr = s.scalars(select(Frame).where(Frame.demo_id == demo["id"])).first()
+        assert fr is not None
+        traj = Trajectory(demo_id=demo["id"], method="dis", document={})
+        live = LiveScene(
+            name="sim", source="simulated", task="coke_tray", seed=1, num_frames=1, rgb_sha=fr.rgb_sha,
+            depth_sha=fr.depth_sha, thumb_sha=fr.thumb_sha, width=W, height=H, fx=30.0, fy=30.0, cx=15.5, cy=11.5,
+        )  # fmt: skip
+        s.add_all([traj, live])
+        s.flush()
+        warp = WarpResult(trajectory_id=traj.id, live_id=live.id, method="xfeat", document={})
+        s.add(warp)
+        s.flush()
+        warp_id = warp.id
+    before = set(ctx.blobs.iter_shas())
+
+    def fake_run(warped: object, scene: object, *, out_dir: Path, **_: object) -> dict:
+        (out_dir / "run.mp4").write_bytes(b"a video only this run made")
+        return {"success": True, "video": "run.mp4"}
+
+    def failing_row(**_: object) -> None:
+        raise RuntimeError("insert failed on purpose")
+
+    for module in (ditto_core.documents.WarpedDocument, ditto_core.documents.TrajDocument):
+        monkeypatch.setattr(module, "model_validate", classmethod(lambda cls, d: d))
+    monkeypatch.setattr(tasks, "demo_recording", lambda *a, **k: None)
+    monkeypatch.setattr(ditto_core.sim.run, "demo_object_view", lambda *a: None)
+    monkeypatch.setattr(ditto_core.sim, "render_live_scene", lambda *a, **k: object())
+    monkeypatch.setattr(ditto_core.sim, "run_on_robot", fake_run)
+    monkeypatch.setattr(tasks, "Run", failing_row)
+    with pytest.raises(RuntimeError, match="on purpose"):
+        tasks.run_task(ctx=ctx, job_id=1, params={"warp_id": warp_id}, progress=_NoProgress())  # type: ignore[arg-type]
+    assert set(ctx.blobs.iter_shas()) == before
+    assert list(settings.tmp_dir.iterdir()) == []
+    with ctx.db.read() as s:
+        assert s.scalar(select(func.count()).select_from(Run)) == 0
+    ctx.db.dispose()
