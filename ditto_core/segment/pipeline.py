@@ -20,9 +20,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
+import cv2
 import numpy as np
 
-from ditto_core.camera import lift_depth
+from ditto_core.camera import lift_depth, valid_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.segment.articulated import apply_split, refine_poses, split_parts
@@ -272,12 +273,33 @@ def segment_recording(
                 # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
                 # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees); after the
                 # release anywhere connected to it (a dropped ball falls away from where its track let go)
-                free = above_table(heights, depth, cfg) & ~om & ~hm
+                # Lower down (the strip of an object resting on a tray's floor below the table test's 12 mm) and
+                # on the secondary's depth (that sponge's side face lies within the tolerances of the tray's floor
+                # behind it), what is clearly the object's colour rather than the secondary's (without one, the
+                # frame-0 background's), away from the hand (a yellow sponge fails the test against the hand)
+                with np.errstate(invalid="ignore"):
+                    free = valid_depth(depth) & (heights > cfg.bottom_height) & (heights < cfg.table.max_height)
+                free &= ~om & ~hm
                 if ts.t_stop is None or t <= ts.t_stop:
                     free &= near
+                if carcass is not None:
+                    free &= ~carc
+                plain = free & above_table(heights, depth, cfg)
                 if other is not None:
-                    free &= ~other
-                om |= touching(color_reclaim(rgb_t, free, obj.colors, hand_colors), om)
+                    plain &= ~other
+                rec = color_reclaim(rgb_t, plain, obj.colors, hand_colors)
+                low = free & ~plain & ~dilate_mask(hm, cfg.finger_margin)
+                rec |= color_reclaim(rgb_t, low, obj.colors, sec.colors if sec is not None else bg_colors)
+                om |= touching(rec, om)
+                lost = good is not None and om.sum() < cfg.hidden_fraction * good[2]
+                if lost and ts.t_stop is not None and t > ts.t_stop:
+                    # lost after the release (a dropped ball fell out of where its track let go): the largest
+                    # blob clearly of the object's colours rather than the hand's and the frame-0 background's
+                    with np.errstate(invalid="ignore"):
+                        cand = valid_depth(depth) & (heights > cfg.bottom_height) & ~hm & ~om
+                    blob = color_reclaim(rgb_t, cand, obj.colors, hand_colors)
+                    blob &= color_reclaim(rgb_t, blob, obj.colors, bg_colors)
+                    om |= largest_blob(blob)
             sm = None
             if sec is not None:
                 if sec.source == "last-frame":
@@ -386,6 +408,14 @@ def _with_frame_cache(
         return recording.rgb(i) if c is None else c
 
     return replace(recording, load_depth=load_depth, load_rgb=load_rgb)
+
+
+def largest_blob(mask: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the largest 8-connected blob of ``mask`` (empty when the mask is)."""
+    if not mask.any():
+        return mask
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    return lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
 
 
 def _ranges(frames: list[int]) -> str:

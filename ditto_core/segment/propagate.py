@@ -59,6 +59,9 @@ class PropagateConfig:
     two_motion_fraction: float = 0.2  # a touched segment splits into static + moving parts of at least this share
     static_flow: float = 0.15  # px: an object whose flow is this small (90th percentile) did not move
     min_inliers: int = 25  # fewer: the object keeps its previous pose for this step
+    # a plain step's RANSAC consensus must hold this share of the correspondences, else the flow does not
+    # describe one rigid motion (fingers closing over a ball drag its occluded pixels along): no step
+    min_inlier_fraction: float = 0.5
     model_points: int = 20000  # at most this many model points per object
     splat_close: int = 5  # px, closing kernel of the rendered silhouette
     depth_tolerance: float = 0.02  # m (+ 0.02 m per m^2 of depth): measured vs rendered depth
@@ -246,7 +249,7 @@ def track_step(
             return moving
     T, inl = fit_rigid(A, B, threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
     n_in = int(inl.sum())
-    if n_in < cfg.min_inliers:
+    if n_in < cfg.min_inliers or (check is None and n_in < cfg.min_inlier_fraction * A.shape[0]):
         return RigidStep(np.eye(4), n_in, False)
     if check is not None and check[0].shape[0] >= 10:
         res = np.linalg.norm(check[0] @ T[:3, :3].T + T[:3, 3] - check[1], axis=1)

@@ -156,7 +156,15 @@ def estimate_time_steps(
                     moving[j] = True
                     if j + 1 < n and hand_step[j + 1]:
                         moving[j + 1] = True
-                nxt_ok = j + 1 >= n or moving[j + 1] or not np.isfinite(rel[j + 1])
+                # the hand keeps moving relative to the object in the next frame too (not a one-frame flow
+                # glitch), or the resting object moves by itself then: let go, it falls (a cube dropped into a
+                # box; the flow of the hand relative to a falling object says nothing)
+                nxt_ok = (
+                    j + 1 >= n
+                    or moving[j + 1]
+                    or not np.isfinite(rel[j + 1])
+                    or (not hand_step[j + 1] and step[j + 1] >= 2 * cfg.speed_threshold)
+                )
                 # a release starts from the object at rest (mid-carry flow glitches do not count); after it
                 # the object may still fall (a ball dropped into a cup), so only the step before counts
                 at_rest = step[j - 1] < 2 * cfg.speed_threshold

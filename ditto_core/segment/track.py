@@ -518,7 +518,9 @@ def track_video(
                 if len(tr.poses) >= 2 and tr.coasting < cfg.max_coast:
                     # flow lost a fast-moving object (several cm per frame): keep its last velocity
                     last = tr.poses[-1] @ np.linalg.inv(tr.poses[-2])
-                    if np.linalg.norm(last[:3, 3]) > cfg.coast_min_speed:
+                    # the object's own speed (largest model-point motion), not the translation of the
+                    # camera-frame step: a small rotation about the camera origin has a large translation
+                    if np.nan_to_num(tr.speed[-1]) > cfg.coast_min_speed:
                         T = last @ tr.poses[-1]
                         tr.coasting += 1
                         lost.discard(id(tr))
