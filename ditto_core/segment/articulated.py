@@ -36,6 +36,7 @@ __all__ = [
     "split_parts",
     "apply_split",
     "refine_poses",
+    "static_while_moving",
 ]
 
 
@@ -345,3 +346,37 @@ def apply_split(
     carcass.poses = [np.eye(4)] * recording.num_frames
     carcass.ref_depth = np.where(split.static, depth0, np.inf).astype(np.float32)
     return carcass
+
+
+def static_while_moving(
+    candidates: np.ndarray, depth: np.ndarray, depth_prev: np.ndarray, M: np.ndarray, K: Intrinsics, tolerance: float
+) -> np.ndarray:
+    """(H, W) bool pixels of ``candidates`` that show static scenery while the part moves.
+
+    Static: the measured depth is the previous frame's at the same pixel. Not moving: the point taken back
+    by the part's step ``M`` ((4, 4), camera frame t-1 -> t, metres) does not land on the previous frame's
+    depth. A surface the part slides along agrees with both (a tie: no evidence), and so does everything
+    while the part rests (``M`` near the identity). ``tolerance``: metres (+ 0.02 m per m^2 of depth).
+    """
+    out = np.zeros(candidates.shape, dtype=bool)
+    vs, us = np.nonzero(candidates & valid_depth(depth))
+    if us.size == 0:
+        return out
+    z = depth[vs, us].astype(np.float64)
+    tol = tolerance + 0.02 * z**2
+    zp = depth_prev[vs, us]
+    with np.errstate(invalid="ignore"):
+        static = np.isfinite(zp) & (np.abs(zp - z) < tol)
+    X = lift_pixels(np.stack([us, vs], axis=1).astype(np.float64), z, K)
+    Mi = np.linalg.inv(M)
+    Xp = X @ Mi[:3, :3].T + Mi[:3, 3]
+    uv = np.round(project_points(Xp, K)).astype(int)
+    h, w = depth.shape
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    zq = np.full(us.size, np.nan)
+    zq[inside] = depth_prev[uv[inside, 1], uv[inside, 0]]
+    with np.errstate(invalid="ignore"):
+        moving = np.isfinite(zq) & (np.abs(zq - Xp[:, 2]) < tol)
+    keep = static & ~moving
+    out[vs[keep], us[keep]] = True
+    return out

@@ -57,4 +57,5 @@ class SegmentConfig:
     hidden_behind_hand: float = 0.5  # ... when the hand covers this fraction of the moved last mask
     # holes of at most this many px enclosed by the object mask are object (per-pixel veto pinholes; 0 keeps them)
     max_pinhole: int = 20
+    dropout_ring: int = 3  # px: the sensor's depth dropout along silhouettes and edges is at most this wide
     seed: int = 0

@@ -26,7 +26,7 @@ import numpy as np
 from ditto_core.camera import lift_depth, valid_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording
-from ditto_core.segment.articulated import apply_split, refine_poses, split_parts
+from ditto_core.segment.articulated import apply_split, refine_poses, split_parts, static_while_moving
 from ditto_core.segment.boundary import fill_dropouts, hand_band
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector, warm_up_detector
@@ -36,6 +36,7 @@ from ditto_core.segment.propagate import (
     color_reclaim,
     color_veto,
     complete_edges,
+    depth_squared,
     fill_pinholes,
     freeze_depth,
     grow_mask,
@@ -219,6 +220,7 @@ def segment_recording(
     frames: list[FrameReport] = []
     good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
     hidden: list[int] = []
+    inside_static = np.zeros(obj.mask0.shape, dtype=bool)  # pixels seen static while the part moved (carcass)
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
         depth = cached.depth(t)
@@ -291,6 +293,24 @@ def segment_recording(
                 low = free & ~plain & ~dilate_mask(hm, cfg.finger_margin)
                 rec |= color_reclaim(rgb_t, low, obj.colors, sec.colors if sec is not None else bg_colors)
                 om |= touching(rec, om)
+                if carcass is not None:
+                    # the part's inside, revealed as it is pulled out (a drawer's walls and floor: not in the frame-0
+                    # model, behind the front's top edge): new surface (not the frame-0 depth) next to the part, never
+                    # seen static while the part moved (the carcass's inside that a swinging door reveals), clearly
+                    # of the part's colours rather than the carcass's and the hand's
+                    depth0 = cached.depth(0)
+                    with np.errstate(invalid="ignore"):
+                        new = ~(np.abs(depth - depth0) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth))
+                    cand = above_table(heights, depth, cfg) & new & ~om & ~hm & ~carc
+                    M = obj.poses[t] @ np.linalg.inv(obj.poses[t - 1])
+                    inside_static |= static_while_moving(
+                        cand, depth, cached.depth(t - 1), M, K, cfg.parts.depth_tolerance
+                    )
+                    cand &= ~inside_static
+                    rev = color_reclaim(rgb_t, cand, obj.colors, carcass.colors)
+                    rev &= color_reclaim(rgb_t, rev, obj.colors, hand_colors)
+                    # next to it across the edge's dropout ring (no depth along the front's top edge)
+                    om |= touching(rev, dilate_mask(om, cfg.dropout_ring))
                 lost = good is not None and om.sum() < cfg.hidden_fraction * good[2]
                 if lost and ts.t_stop is not None and t > ts.t_stop:
                     # lost after the release (a dropped ball fell out of where its track let go): the largest

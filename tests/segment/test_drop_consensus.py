@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ditto_core.camera import Intrinsics
+from ditto_core.segment.articulated import static_while_moving
 from ditto_core.segment.pipeline import largest_blob
 from ditto_core.segment.propagate import PropagateConfig, track_step
 from ditto_core.segment.timing import estimate_time_steps
@@ -80,3 +81,18 @@ def test_largest_blob() -> None:
     m[25, 25] = True
     assert largest_blob(m).sum() == 40 and largest_blob(m)[15, 12]
     assert not largest_blob(np.zeros((4, 4), bool)).any()
+
+
+def test_static_while_moving_marks_the_carcass_inside_not_the_part() -> None:
+    h, w = K.height, K.width
+    depth_prev = np.full((h, w), 1.0, np.float32)  # a wall at 1 m
+    depth = depth_prev.copy()
+    depth[:, 100:] = 0.95  # the part, pulled 5 cm towards the camera
+    M = np.eye(4)
+    M[2, 3] = -0.05
+    cand = np.ones((h, w), bool)
+    flags = static_while_moving(cand, depth, depth_prev, M, K, 0.01)
+    assert flags[:, :95].all()  # the wall kept its depth, and the part's motion does not explain it
+    assert not flags[:, 100:].any()  # the part's pixels changed depth: not static
+    # while the part rests every surface agrees with both: no evidence
+    assert not static_while_moving(cand, depth_prev, depth_prev, np.eye(4), K, 0.01).any()
