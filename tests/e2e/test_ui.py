@@ -302,6 +302,14 @@ def test_warp_onto_a_simulated_live_scene(page: Page, live_server: LiveServer, t
         uploaded["source"] == "upload"
         and f"Live scene {uploaded['id']}" in page.locator("[data-testid=live-info]").inner_text()
     )
+    # A warp onto the uploaded observation works, but the robot runs in simulation: Run stays disabled.
+    page.select_option("[data-testid=warp-method]", "xfeat")
+    page.fill("[data-testid=warp-min-inliers]", "6")
+    page.click("[data-testid=warp-button]")
+    wait_for_job_result(page, "[data-testid=warp-result] strong", "warp-progress", timeout_s=120, what="warp")
+    run_btn = page.locator("[data-testid=run-button]")
+    assert run_btn.is_disabled() and "simulated scene" in (run_btn.get_attribute("title") or "")
+    first_warp = page.locator("[data-testid=warp-result] strong").inner_text()
     # A simulated scene of the task (a seed far from the demo's scene); the choices are the server's tasks.
     tasks = [t["name"] for t in api_get(live_server, "tasks")]
     page.wait_for_function(
@@ -319,6 +327,12 @@ def test_warp_onto_a_simulated_live_scene(page: Page, live_server: LiveServer, t
     page.select_option("[data-testid=warp-method]", "xfeat")
     page.fill("[data-testid=warp-min-inliers]", "6")
     page.click("[data-testid=warp-button]")
+    page.wait_for_function(
+        "old => document.querySelector('[data-testid=warp-result] strong')?.textContent !== old"
+        " || !document.getElementById('error-banner').hidden",
+        arg=first_warp,
+        timeout=120_000,
+    )
     wait_for_job_result(page, "[data-testid=warp-result] strong", "warp-progress", timeout_s=120, what="warp")
     text = page.locator("[data-testid=warp-result]").inner_text()
     warp_id = int(text.split("Warp ", 1)[1].split()[0])

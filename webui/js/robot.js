@@ -28,6 +28,7 @@ export function robotPanel(ctx) {
   let live = null;
   let warp = null;
   let run = null;
+  const liveSource = new Map(); // live scene id -> "upload" | "simulated", for the scenes this page has shown
 
   const liveInfo = h("div", { class: "live-info", "data-testid": "live-info" });
   const liveBar = progressBar("live-progress");
@@ -65,6 +66,7 @@ export function robotPanel(ctx) {
 
   async function showLive(scene) {
     live = scene;
+    if (scene) liveSource.set(scene.id, scene.source);
     ctx.store(key("live"), scene ? scene.id : null);
     if (!scene) return fill(liveInfo);
     const img = h("img", { class: "live-thumb", alt: `live scene ${scene.id}` });
@@ -158,8 +160,10 @@ export function robotPanel(ctx) {
   function updateButtons() {
     warpBtn.disabled = !(ctx.getTrajectory() && live);
     warpBtn.title = !ctx.getTrajectory() ? "Extract a trajectory first" : !live ? "Add a live scene first" : "";
-    runBtn.disabled = !warp;
-    runBtn.title = warp ? "" : "Warp first";
+    // The robot runs in simulation: a warp onto an uploaded observation cannot run (the server says 409).
+    const onUpload = Boolean(warp) && liveSource.get(warp.live_id) === "upload";
+    runBtn.disabled = !warp || onUpload;
+    runBtn.title = !warp ? "Warp first" : onUpload ? "The robot runs in simulation: warp onto a simulated scene" : "";
   }
 
   async function onLiveFile(file) {
