@@ -34,8 +34,40 @@ __all__ = ["PoolBackend"]
 log = logging.getLogger(__name__)
 
 
-def _worker_main(settings_json: str, q: Any, name: str) -> None:
-    """Entry point of a pool worker process."""
+def process_identity(pid: int) -> tuple[int, str | None]:
+    """``(pid, start time)`` of a running process (the start time from ``/proc``, None where there is none):
+    what :func:`process_alive` recognises it by, so a re-used pid is not taken for it."""
+    return pid, _proc_stat(pid)[1]
+
+
+def _proc_stat(pid: int) -> tuple[str | None, str | None]:
+    """(state, start time) of ``pid`` from ``/proc/<pid>/stat``; (None, None) when it cannot be read."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # after "pid (comm)": state is field 3, starttime 22
+    except (OSError, IndexError):
+        return None, None
+    return fields[0], fields[19]
+
+
+def process_alive(identity: tuple[int, str | None]) -> bool:
+    """Whether the process :func:`process_identity` described still runs (a zombie does not)."""
+    pid, start = identity
+    if start is None:  # no /proc: only whether the pid exists
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+    state, now = _proc_stat(pid)
+    return state is not None and state not in ("Z", "X") and now == start
+
+
+def _worker_main(settings_json: str, q: Any, name: str, api: tuple[int, str | None] | None = None) -> None:
+    """Entry point of a pool worker process. ``api``: the API process (:func:`process_identity`); when it is
+    gone (killed without stopping its workers) the worker stops too instead of taking the next server's jobs."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s")
     settings = Settings.model_validate_json(settings_json)
@@ -45,6 +77,9 @@ def _worker_main(settings_json: str, q: Any, name: str) -> None:
         try:
             job_id = q.get(timeout=2.0)
         except queue.Empty:
+            if api is not None and not process_alive(api):
+                log.warning("the API process %s is gone: this worker stops", api[0])
+                return
             job_id = _next_queued(ctx)
             if job_id is None:
                 continue
@@ -107,7 +142,7 @@ class PoolBackend:
     def _spawn(self, i: int) -> BaseProcess:
         p = self._mp.Process(
             target=_worker_main,
-            args=(self.settings.model_dump_json(), self._queue, f"worker-{i}"),
+            args=(self.settings.model_dump_json(), self._queue, f"worker-{i}", process_identity(os.getpid())),
             name=f"ditto-worker-{i}",
             daemon=True,
         )

@@ -162,3 +162,44 @@ def test_missing_core_function_fails_with_a_clear_reason() -> None:
 
 def test_job_status_enum_is_closed() -> None:
     assert {s.value for s in JobStatus} == {"queued", "running", "succeeded", "failed", "cancelled"}
+
+
+def test_process_alive_tells_running_from_gone_zombie_and_reused() -> None:
+
+    from server.jobs.pool import process_alive, process_identity
+
+    me = process_identity(os.getpid())
+    assert process_alive(me)
+    pid = os.fork()
+    if pid == 0:  # the child exits at once and stays a zombie until reaped
+        os._exit(0)
+    child = process_identity(pid)
+    deadline = time.monotonic() + 10
+    while process_alive(child) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not process_alive(child), "a zombie is not alive"
+    os.waitpid(pid, 0)
+    assert not process_alive(child)
+    if me[1] is not None:
+        assert not process_alive((os.getpid(), "1"))  # same pid, another start time: a re-used pid
+
+
+def test_a_worker_whose_api_process_is_gone_stops(settings: Settings) -> None:
+    """Killed with -9, the API cannot stop its workers; they must not live on (and take the next server's jobs)."""
+    import multiprocessing as mp
+
+    from server.jobs.pool import _worker_main, process_identity
+
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    gone = process_identity(pid)
+    os.waitpid(pid, 0)
+    ctx = mp.get_context("fork")
+    worker = ctx.Process(target=_worker_main, args=(settings.model_dump_json(), ctx.Queue(), "w", gone))
+    worker.start()
+    worker.join(timeout=20)
+    if worker.is_alive():
+        worker.kill()
+        pytest.fail("the worker kept running without its API process")
+    assert worker.exitcode == 0
