@@ -13,10 +13,11 @@ from server.errors import Conflict, NotFound, RequestInvalid
 from server.services import media
 from server.services.cache import BodyCache, Cached, etag_of
 from server.services.lookup import get_or_404, read_blob_or_404
+from server.services.results import run_videos
 from storage.blobs import BlobStore, NewBlobs
 from storage.db import Database
 from storage.gc import schedule_gc
-from storage.models import Demo, Frame, Mask, MaskSource, utcnow
+from storage.models import Demo, Frame, Mask, MaskSource, Trajectory, WarpResult, utcnow
 
 __all__ = [
     "get_demo",
@@ -144,6 +145,9 @@ def delete_demo(session: Session, demo_id: int) -> None:
     shas.update(
         session.scalars(select(Mask.sha).join(Frame, Mask.frame_id == Frame.id).where(Frame.demo_id == demo_id))
     )
+    # the runs of its trajectories' warps go by the database's cascade: their videos with them
+    its_trajectories = select(Trajectory.id).where(Trajectory.demo_id == demo_id)
+    shas.update(run_videos(session, WarpResult.trajectory_id.in_(its_trajectories)))
     session.delete(demo)
     session.flush()
     schedule_gc(session, shas)

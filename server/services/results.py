@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
+from sqlalchemy import ColumnElement, select
 from sqlalchemy.orm import Session
 
 from server import schemas
@@ -10,6 +10,7 @@ from server.errors import Conflict
 from server.jobs.base import JobBackend
 from server.services.jobs import create_job
 from server.services.lookup import get_or_404
+from storage.gc import schedule_gc
 from storage.models import Job, JobKind, LiveScene, LiveSource, Run, Trajectory, WarpResult
 
 __all__ = [
@@ -28,6 +29,8 @@ __all__ = [
     "start_run",
     "start_live_scene",
     "list_tasks",
+    "run_videos",
+    "delete_live",
 ]
 
 API = "/api/v1"
@@ -76,6 +79,22 @@ def live_public(live: LiveScene) -> schemas.LivePublic:
 
 def list_live(session: Session) -> list[schemas.LivePublic]:
     return [live_public(x) for x in session.scalars(select(LiveScene).order_by(LiveScene.id))]
+
+
+def run_videos(session: Session, warps: ColumnElement[bool]) -> list[str]:
+    """The video digests of the runs of the warp results matching ``warps`` (a condition on WarpResult)."""
+    q = select(Run.video_sha).join(WarpResult, Run.warp_id == WarpResult.id).where(warps, Run.video_sha.is_not(None))
+    return [v for v in session.scalars(q) if v]
+
+
+def delete_live(session: Session, live_id: int) -> None:
+    """Delete a live scene; its warps and their runs go by the database's cascade, its and their blobs after
+    the commit when nothing else references them."""
+    live = get_live(session, live_id)
+    shas = [live.rgb_sha, live.depth_sha, live.thumb_sha, *run_videos(session, WarpResult.live_id == live_id)]
+    session.delete(live)
+    session.flush()
+    schedule_gc(session, shas)
 
 
 def get_warp(session: Session, warp_id: int) -> WarpResult:

@@ -117,13 +117,7 @@ def live_image(live_id: Id, what: str, request: Request, session: SessionDep, bl
 
 @router.delete("/live/{live_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_live(live_id: Id, session: SessionDep) -> Response:
-    from storage.gc import schedule_gc
-
-    live = svc.get_live(session, live_id)
-    shas = [live.rgb_sha, live.depth_sha, live.thumb_sha]
-    session.delete(live)
-    session.flush()
-    schedule_gc(session, shas)
+    svc.delete_live(session, live_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
