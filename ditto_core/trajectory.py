@@ -142,7 +142,8 @@ def extract_trajectory(
     method = matcher if matcher is not None else _resolve_method(cfg.method, cfg.method_options)
     method_name = getattr(method, "name", cfg.method) if matcher is not None else cfg.method
     K = recording.intrinsics
-    timings = {"load": 0.0, "correspondences": 0.0, "fit": 0.0, "refine": 0.0}
+    # wall seconds per stage; "retrack" is the part of the others spent on re-tracked sub-steps
+    timings = {"load": 0.0, "correspondences": 0.0, "fit": 0.0, "refine": 0.0, "hand_gate": 0.0, "retrack": 0.0}
 
     def load(i: int) -> tuple[np.ndarray, np.ndarray]:
         t = time.perf_counter()
@@ -335,7 +336,7 @@ def extract_trajectory(
             ha, hb = hand_masks()
             t = time.perf_counter()
             slip = hand_slip(ga, da, ha, gb, db, hb, K, out, seed, cfg)
-            timings["refine"] += time.perf_counter() - t
+            timings["hand_gate"] += time.perf_counter() - t
             if not slip <= cfg.refine_hand_gate:  # the hand moved otherwise (or showed too little to tell)
                 out = attempt(ma, mb, check=(ma, mb))
                 hand = False  # nor is it a rigid extension of the object for the fallback below
@@ -369,8 +370,8 @@ def extract_trajectory(
         g = middle(fa, fb) if cfg.subdivide and depth < 6 else None
         if g is None:
             return res
-        r1 = tracked(fa, g, seed + 1000 * (depth + 1), depth + 1, hand)
-        r2 = tracked(g, fb, seed + 2000 * (depth + 1), depth + 1, hand) if not isinstance(r1, str) else r1
+        r1 = retrack(fa, g, seed + 1000 * (depth + 1), depth + 1, hand)
+        r2 = retrack(g, fb, seed + 2000 * (depth + 1), depth + 1, hand) if not isinstance(r1, str) else r1
         if isinstance(r1, str) or isinstance(r2, str):
             return res
         (M1, s1), (M2, s2) = r1, r2
@@ -385,6 +386,20 @@ def extract_trajectory(
         if isinstance(res, str) or not sub.weak or (res[1].weak and sub.inlier_ratio > res[1].inlier_ratio):
             return M2 @ M1, sub
         return res
+
+    nested = [0]
+
+    def retrack(fa: int, fb: int, seed: int, depth: int, hand: bool) -> tuple[np.ndarray, StepMetrics] | str:
+        """:func:`tracked` beyond a step's direct estimate (through intermediate frames, or with the hand), its
+        time counted in ``timings["retrack"]`` (once, however deeply nested)."""
+        t = time.perf_counter()
+        nested[0] += 1
+        try:
+            return tracked(fa, fb, seed, depth, hand)
+        finally:
+            nested[0] -= 1
+            if nested[0] == 0:
+                timings["retrack"] += time.perf_counter() - t
 
     def stays_weak(fa: int, fb: int) -> bool:
         """Whether tracking the object alone from fa to fb is weak through any intermediate frames: it shows
@@ -406,7 +421,7 @@ def extract_trajectory(
             # The object alone cannot give a good step (too few pixels): track with the hand first and skip the
             # object-only re-tracking when that is good (the result that the order below would adopt anyway).
             start = set(proxied)
-            res_h = tracked(fa, fb, seed, 0, True)
+            res_h = retrack(fa, fb, seed, 0, True)
             if not isinstance(res_h, str) and not res_h[1].weak:
                 return res_h
             hand_frames = proxied - start
@@ -416,7 +431,7 @@ def extract_trajectory(
             # a small or mostly hidden object: track it together with the hand holding it
             kept = set(proxied)
             if res_h is None:
-                res_h = tracked(fa, fb, seed, 0, True)
+                res_h = retrack(fa, fb, seed, 0, True)
             proxied.update(hand_frames)
             better = not isinstance(res_h, str) and (
                 isinstance(res, str) or not res_h[1].weak or res_h[1].inliers > res[1].inliers

@@ -15,13 +15,14 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ditto_core.rigid import rotation_angle
 from ditto_core.trajectory import ExtractConfig, extract_trajectory
 
-__all__ = ["ExtractAccuracy", "extract_accuracy", "main"]
+__all__ = ["ExtractAccuracy", "extract_accuracy", "trajectory_accuracy", "main"]
 
 
 @dataclass(frozen=True)
@@ -57,16 +58,23 @@ def extract_accuracy(
 ) -> ExtractAccuracy:
     """Extract ``episode`` (with its GT masks, or its own with ``gt_masks=False``) and compare each step and
     each chained pose with ``<episode>/gt``."""
-    from ditto_core.bench.gt import load_ground_truth, with_gt_masks
+    from ditto_core.bench.gt import with_gt_masks
     from ditto_core.io import load_recording
 
-    gt = load_ground_truth(episode)
     rec = load_recording(episode)
     if gt_masks:
         rec = with_gt_masks(rec, episode)
     t = time.process_time()
     traj = extract_trajectory(rec, config or ExtractConfig())
-    cpu = time.process_time() - t
+    return trajectory_accuracy(traj, episode, time.process_time() - t)
+
+
+def trajectory_accuracy(traj: Any, episode: str | Path, cpu_seconds: float = float("nan")) -> ExtractAccuracy:
+    """The errors of an extracted trajectory (a TRAJ document: ``poses()`` and ``frames``) of ``episode`` against
+    its ``gt/``, each step and each chained pose (start -> every sampled frame)."""
+    from ditto_core.bench.gt import load_ground_truth
+
+    gt = load_ground_truth(episode)
     P, fr = traj.poses(), traj.frames
     step = [_err(P[k + 1] @ np.linalg.inv(P[k]), gt.motion(fr[k], fr[k + 1]), P[k][:3, 3]) for k in range(len(fr) - 1)]
     chain = [_err(P[k] @ np.linalg.inv(P[0]), gt.motion(fr[0], fr[k]), P[0][:3, 3]) for k in range(1, len(fr))]
@@ -78,7 +86,7 @@ def extract_accuracy(
         step_mm_max=float(s[:, 1].max()),
         chain_rot_max=float(c[:, 0].max()),
         chain_mm_max=float(c[:, 1].max()),
-        cpu_seconds=cpu,
+        cpu_seconds=cpu_seconds,
         step_rot=[round(float(x), 5) for x in s[:, 0]],
         step_mm=[round(float(x), 3) for x in s[:, 1]],
     )

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.abc
-import importlib.machinery
 import json
 import os
 import sys
@@ -33,6 +31,8 @@ from types import ModuleType
 from typing import Any
 
 import numpy as np
+
+from ditto_core.bench.baseline import CheckoutFinder
 
 __all__ = ["DEFAULT_TASKS", "ViewTiming", "load_baseline", "time_warps", "summarise", "main"]
 
@@ -61,19 +61,8 @@ class ViewTiming:
         return float(np.median(self.cpu_s[variant]))
 
 
-class _Finder(importlib.abc.MetaPathFinder):
-    """Serves the swapped modules (and ``ditto_core.registration_*``) from another checkout's ``ditto_core``."""
-
-    def __init__(self, pkg_dir: Path) -> None:
-        self.pkg_dir = pkg_dir
-
-    def find_spec(self, name: str, path: Any = None, target: Any = None) -> importlib.machinery.ModuleSpec | None:
-        if name not in _SWAPPED and not name.startswith("ditto_core.registration_"):
-            return None
-        f = self.pkg_dir / (name.rsplit(".", 1)[1] + ".py")
-        if not f.is_file():
-            return None
-        return importlib.machinery.ModuleSpec(name, importlib.machinery.SourceFileLoader(name, str(f)), origin=str(f))
+def _is_swapped(name: str) -> bool:
+    return name in _SWAPPED or name.startswith("ditto_core.registration_")
 
 
 def load_baseline(checkout: str | Path) -> ModuleType:
@@ -86,9 +75,9 @@ def load_baseline(checkout: str | Path) -> ModuleType:
         raise FileNotFoundError(f"{pkg / 'warp.py'} not found: --baseline takes a checkout of this repository")
     import ditto_core.warp  # noqa: F401  (this tree's modules first, so they can be restored)
 
-    names = [n for n in sys.modules if n in _SWAPPED or n.startswith("ditto_core.registration_")]
+    names = [n for n in sys.modules if _is_swapped(n)]
     saved = {n: sys.modules.pop(n) for n in names}
-    finder = _Finder(pkg)
+    finder = CheckoutFinder(Path(checkout), _is_swapped)
     sys.meta_path.insert(0, finder)
     try:
         import ditto_core.warp as base  # noqa: PLC0415  (re-imported from the baseline checkout)
@@ -96,7 +85,7 @@ def load_baseline(checkout: str | Path) -> ModuleType:
         return base
     finally:
         sys.meta_path.remove(finder)
-        for n in [n for n in sys.modules if n in _SWAPPED or n.startswith("ditto_core.registration_")]:
+        for n in [n for n in sys.modules if _is_swapped(n)]:
             del sys.modules[n]
         sys.modules.update(saved)
         import ditto_core
