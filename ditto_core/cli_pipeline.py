@@ -28,7 +28,7 @@ from ditto_core.errors import InvalidConfig, InvalidRecording
 from ditto_core.io import load_recording
 from ditto_core.io._files import atomic_write_text
 from ditto_core.mixing import MIXING_NAMES
-from ditto_core.trajectory import ExtractConfig, extract_trajectory
+from ditto_core.trajectory import ExtractConfig, extract_trajectory, extraction_method
 from ditto_core.warp import WarpConfig, matcher_options, warp_trajectory
 
 __all__ = [
@@ -204,7 +204,7 @@ def _bench(args: argparse.Namespace) -> int:
     traj = None
     from ditto_core.correspondence import get_method
 
-    within = get_method(ecfg.method, **dict(ecfg.method_options))
+    within = extraction_method(ecfg)
     between = get_method(wcfg.method if not wcfg.detect else wcfg.method + "+detect", **matcher_options(wcfg))
     for r in range(args.repeats):
         # Fresh loads each repeat: file reading and decoding count as pipeline time.

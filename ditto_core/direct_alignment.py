@@ -115,22 +115,26 @@ def _organised_cloud(depth: np.ndarray, K: Intrinsics, x0: int, y0: int) -> tupl
     """(h, w, 3) points and unit normals (NaN where invalid) of a depth crop whose top-left pixel is (x0, y0).
 
     The depth is smoothed (normalised Gaussian, sigma 1 px, valid pixels only) before the normals are taken
-    from central differences, so the depth noise does not swamp them."""
+    from central differences, so the depth noise does not swamp them. (The arithmetic of ``np.cross`` and
+    ``np.linalg.norm`` written out per component: the same float32 values, without their temporaries.)"""
     ok = valid_depth(depth)
     d = np.where(ok, depth, 0.0).astype(np.float32)
     wsum = cv2.GaussianBlur(ok.astype(np.float32), (0, 0), 1.0)
     d = (cv2.GaussianBlur(d, (0, 0), 1.0) / np.maximum(wsum, 1e-6)).astype(np.float32)
     d[~ok] = np.nan
     h, w = d.shape
-    uu, vv = np.meshgrid(np.arange(w, dtype=np.float32) + x0, np.arange(h, dtype=np.float32) + y0)
-    P = np.dstack([(uu - K.cx) / K.fx * d, (vv - K.cy) / K.fy * d, d]).astype(np.float32)
-    du = np.full_like(P, np.nan)
-    dv = np.full_like(P, np.nan)
-    du[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dv[1:-1] = P[2:] - P[:-2]
-    N = np.cross(du, dv)
-    N /= np.maximum(np.linalg.norm(N, axis=2, keepdims=True), 1e-12)
-    return P, N.astype(np.float32)
+    # planar components (contiguous rows), interleaved once at the end
+    X = ((np.arange(w, dtype=np.float32) + x0) - K.cx) / K.fx * d
+    Y = ((((np.arange(h, dtype=np.float32) + y0) - K.cy) / K.fy)[:, None]) * d
+    P = cv2.merge([X, Y, d])
+    N = np.full((h, w, 3), np.nan, np.float32)
+    if h > 2 and w > 2:  # central differences where both exist (the border stays NaN)
+        a0, a1, a2 = (c[1:-1, 2:] - c[1:-1, :-2] for c in (X, Y, d))
+        b0, b1, b2 = (c[2:, 1:-1] - c[:-2, 1:-1] for c in (X, Y, d))
+        n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+        length = np.maximum(np.sqrt(n0 * n0 + n1 * n1 + n2 * n2), np.float32(1e-12))
+        N[1:-1, 1:-1] = cv2.merge([n0 / length, n1 / length, n2 / length])
+    return P, N
 
 
 def refine_motion_direct(
@@ -184,17 +188,24 @@ def refine_motion_direct(
         :class:`DirectRefinement`; ``T_b_a`` is the input unchanged when fewer than 6 pixels can be used.
     """
     ker = np.ones((2 * erode + 1, 2 * erode + 1), np.uint8)
+    has_support = support_a is not None and support_b is not None and support_weight > 0
+    # everything below happens on the masks' boxes (grown by the crop pad and the erosion), not the whole images:
+    # the same pixels, in the same (row-major) order, and the same erosions (a mask pixel's window stays inside)
+    pad = int(np.ceil(3 * max(sigmas))) + 2
+    grow = pad + max(erode, 0) + 1
+    fa = _box(mask_a | support_a if has_support else mask_a, grow)  # type: ignore[operator]
+    fb = _box(mask_b | support_b if has_support else mask_b, grow)  # type: ignore[operator]
 
-    def eroded(m: np.ndarray) -> np.ndarray:
-        return cv2.erode(m.astype(np.uint8), ker) > 0 if erode > 0 else m.astype(bool)
+    def eroded(m: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+        c = m[box[1] : box[3], box[0] : box[2]]
+        return cv2.erode(c.astype(np.uint8), ker) > 0 if erode > 0 else c.astype(bool)
 
-    ma, mb = eroded(mask_a), eroded(mask_b)
-    vd_a = valid_depth(depth_a)
+    ma, mb = eroded(mask_a, fa), eroded(mask_b, fb)
+    vd_a = valid_depth(depth_a[fa[1] : fa[3], fa[0] : fa[2]])
     ma &= vd_a
     M = np.asarray(T_b_a, dtype=np.float64).copy()
-    has_support = support_a is not None and support_b is not None and support_weight > 0
-    if not has_support and (ma.sum() < 6 or mb.sum() < 6):
-        return DirectRefinement(M, int(ma.sum()), 0, 0, 1.0, 0.0)
+    if not has_support and (np.count_nonzero(ma) < 6 or np.count_nonzero(mb) < 6):
+        return DirectRefinement(M, int(np.count_nonzero(ma)), 0, 0, 1.0, 0.0)
     rng = np.random.default_rng(seed)
     va, ua = np.nonzero(ma)
     if max_pixels is not None and len(va) > max_pixels:
@@ -204,8 +215,8 @@ def refine_motion_direct(
     sa, sb = ma, np.zeros_like(mb)
     if has_support:
         assert support_a is not None and support_b is not None
-        sa = eroded(support_a) & ~ma & vd_a
-        sb = eroded(support_b) & ~mb
+        sa = eroded(support_a, fa) & ~ma & vd_a
+        sb = eroded(support_b, fb) & ~mb
         vs, us = np.nonzero(sa)
         if max_pixels is not None and len(vs) > max_pixels:
             keep = np.sort(rng.choice(len(vs), size=max_pixels, replace=False))
@@ -213,6 +224,7 @@ def refine_motion_direct(
         va, ua = np.concatenate([va, vs]), np.concatenate([ua, us])
         if len(va) < 6:
             return DirectRefinement(M, len(va), 0, 0, 1.0, 0.0)
+    va, ua = va + fa[1], ua + fa[0]  # full-image pixels
     pix_w = np.ones(len(va))
     pix_w[n_obj:] = support_weight
     # photometric weights: the support's own factor (0: the support joins the geometric term only)
@@ -223,13 +235,14 @@ def refine_motion_direct(
     photo_all = bool(np.all(pix_p == pix_w))
     X = lift_pixels(np.stack([ua, va], axis=1), depth_a[va, ua], K)
     # work on crops: b's around its mask (the projections must land inside it anyway), a's around its mask
-    pad = int(np.ceil(3 * max(sigmas))) + 2
     with_support = n_obj < len(va)
     ax0, ay0, ax1, ay1 = _box(ma | sa if with_support else ma, pad)
     bx0, by0, bx1, by1 = _box(mb | sb if with_support else mb, pad)
     # where each pixel's projection must land: b's object mask (object pixels) or b's support mask (support)
     mb_c = mb[by0:by1, bx0:bx1].astype(np.float32)
     sb_c = sb[by0:by1, bx0:bx1].astype(np.float32)
+    ax0, ay0, ax1, ay1 = ax0 + fa[0], ay0 + fa[1], ax1 + fa[0], ay1 + fa[1]  # full-image boxes
+    bx0, by0, bx1, by1 = bx0 + fb[0], by0 + fb[1], bx1 + fb[0], by1 + fb[1]
     hb, wb = mb_c.shape
     P, Nrm = _organised_cloud(depth_b[by0:by1, bx0:bx1], K, bx0, by0) if geometric_weight > 0 else (None, None)
     fx, fy, cx, cy = K.fx, K.fy, K.cx - bx0, K.cy - by0  # principal point in b's crop
@@ -267,7 +280,8 @@ def refine_motion_direct(
                 r = Fp[:, 0].astype(np.float64) - (gain * Iap + bias)
                 Gx, Gy = Fp[:, 1], Fp[:, 2]
                 Jp = np.stack([Gx * fx / zp, Gy * fy / zp, -(Gx * fx * Yp[:, 0] + Gy * fy * Yp[:, 1]) / zp**2], axis=1)
-                J = np.concatenate([_cross(Yp, Jp), Jp, -Iap[:, None], -np.ones((len(zp), 1))], axis=1)
+                J = np.empty((len(zp), 8))  # [Y x Jp, Jp, -I_a, -1]: the columns filled in place
+                J[:, :3], J[:, 3:6], J[:, 6], J[:, 7] = _cross(Yp, Jp), Jp, -Iap, -1.0
                 w = _huber_weights(r) * (pw if photo_all else pix_p[ok][ph])
                 Jw = J * w[:, None]
                 H = Jw.T @ J
@@ -277,12 +291,15 @@ def refine_motion_direct(
             if P is not None and Nrm is not None:
                 Pb = _sample(P, u, v).astype(np.float64)
                 Nb = _sample(Nrm, u, v).astype(np.float64)
-                og = np.all(np.isfinite(Pb), axis=1) & np.all(np.isfinite(Nb), axis=1)
-                if og.sum() >= 6:
-                    Yg, Ng = Y[og], Nb[og]
-                    rg = np.einsum("ij,ij->i", Ng, Yg - Pb[og])
-                    Jg = np.concatenate([_cross(Yg, Ng), Ng], axis=1)
-                    wg = _huber_weights(rg) * geometric_weight * pw[og]
+                # a point's and a normal's channels are NaN together (_organised_cloud), so one channel tells
+                og = np.isfinite(Pb[:, 2]) & np.isfinite(Nb[:, 2])
+                n_g = int(np.count_nonzero(og))
+                if n_g >= 6:
+                    Yg, Ng, Pg, pg = (Y, Nb, Pb, pw) if n_g == used else (Y[og], Nb[og], Pb[og], pw[og])
+                    rg = np.einsum("ij,ij->i", Ng, Yg - Pg)
+                    Jg = np.empty((n_g, 6))
+                    Jg[:, :3], Jg[:, 3:] = _cross(Yg, Ng), Ng
+                    wg = _huber_weights(rg) * geometric_weight * pg
                     Jgw = Jg * wg[:, None]
                     H[:6, :6] += Jgw.T @ Jg
                     g[:6] += Jgw.T @ rg

@@ -23,6 +23,13 @@ class ExtractConfig:
     method: str = "dis"
     # Extra options for the method (fields of its config dataclass).
     method_options: Mapping[str, Any] = field(default_factory=dict)
+    # With DIS (unless method_options sets coarse_above): an object region of more pixels than this gets its flow
+    # one DIS pyramid level coarser (quarter instead of half resolution, upsampled), which the direct refinement
+    # then aligns; regions of object and hand (hand-tracked steps) keep the full resolution; None = never. On the
+    # rendered benchmark only the cabinet door (9-50k px) and the drawer front (16-38k) exceed it, none of the
+    # upscaled small objects; 40 of 50 demos bit-identical, the others within 0.11 mm / 0.0018 rad
+    # (docs/core.md "Speed"). Chosen on that benchmark.
+    flow_coarse_above: int | None = 15000
     # The hand-free start image used for warping (the dataset's frame 0).
     start_frame: int = 0
     # RANSAC inlier threshold in metres (5 mm in the paper's code) and its most hypotheses.
@@ -154,6 +161,8 @@ class ExtractConfig:
             raise InvalidConfig(f"refine_hand_photometric must be in [0, 1], got {self.refine_hand_photometric!r}")
         if self.refine_hand_gate_pixels < 6:
             raise InvalidConfig(f"refine_hand_gate_pixels must be >= 6, got {self.refine_hand_gate_pixels!r}")
+        if self.flow_coarse_above is not None and self.flow_coarse_above < 0:
+            raise InvalidConfig(f"flow_coarse_above must be None or >= 0 pixels, got {self.flow_coarse_above!r}")
         if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
             raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
 

@@ -39,9 +39,11 @@ def depth_at(depth: np.ndarray, uv: np.ndarray, *, max_step: float = 0.01) -> np
         a0, b0 = u0[idx], v0[idx]
         z00, z10 = depth[b0, a0], depth[b0, a0 + 1]
         z01, z11 = depth[b0 + 1, a0], depth[b0 + 1, a0 + 1]
-        q = np.stack([z00, z10, z01, z11], axis=1).astype(np.float64)
+        # all four valid and within max_step (element-wise max/min: the same values as a row reduction)
+        hi = np.maximum(np.maximum(z00, z10), np.maximum(z01, z11)).astype(np.float64)
+        lo = np.minimum(np.minimum(z00, z10), np.minimum(z01, z11)).astype(np.float64)
         with np.errstate(invalid="ignore"):
-            ok = np.all(np.isfinite(q), axis=1) & (q.max(axis=1) - q.min(axis=1) < max_step)
+            ok = np.isfinite(hi) & np.isfinite(lo) & (hi - lo < max_step)
         fu, fv = (u - u0)[idx], (v - v0)[idx]
         bil = (z00 * (1 - fu) + z10 * fu) * (1 - fv) + (z01 * (1 - fu) + z11 * fu) * fv
         z[idx[ok]] = bil[ok]

@@ -10,8 +10,9 @@ hand position is the hand-mask centre at ``t_start``, lifted with depth and expr
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from ditto_core.direct_alignment import motion_change, photometric_agreement, re
 from ditto_core.documents import IntrinsicsDoc, StepMetrics, TrajDocument, as_nested
 from ditto_core.errors import InvalidRecording, TrackingFailed
 from ditto_core.extract_config import ExtractConfig
+from ditto_core.frames import FrameLoader
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.rigid import refine_icp, rotation_angle
 from ditto_core.sampling import sample_frames, sample_frames_with_masks, tracking_mask
@@ -37,6 +39,7 @@ __all__ = [
     "estimate_motion",
     "fill_outside",
     "extract_trajectory",
+    "extraction_method",
 ]
 
 Progress = Callable[[float, str], None]
@@ -68,10 +71,15 @@ def hand_position(
     return None, -1
 
 
-def _resolve_method(spec: str, options: Mapping[str, Any]) -> CorrespondenceMethod:
-    from ditto_core.correspondence import get_method
+def extraction_method(cfg: ExtractConfig) -> CorrespondenceMethod:
+    """The correspondence method of ``cfg.method`` with ``cfg.method_options``; DIS also gets
+    ``cfg.flow_coarse_above`` (unless the options set its ``coarse_above``)."""
+    from ditto_core.correspondence import get_method, parse_spec
 
-    return get_method(spec, **dict(options))
+    opts = dict(cfg.method_options)
+    if parse_spec(cfg.method)[0] == "dis":
+        opts.setdefault("coarse_above", cfg.flow_coarse_above)
+    return get_method(cfg.method, **opts)
 
 
 def _core_pixels(mask: np.ndarray, erode: int = 2) -> int:
@@ -139,20 +147,21 @@ def extract_trajectory(
     report = progress or (lambda f, s: None)
     report(0.0, "sampling frames")
     frames, warns = sample_frames_with_masks(recording, cfg.frames, bad_frames, cfg.min_object_pixels)
-    method = matcher if matcher is not None else _resolve_method(cfg.method, cfg.method_options)
+    method = matcher if matcher is not None else extraction_method(cfg)
+    # regions of object and hand get the preset's full flow resolution (flow_coarse_above is for large objects)
+    hand_method = method if matcher is not None else extraction_method(dataclasses.replace(cfg, flow_coarse_above=None))
     method_name = getattr(method, "name", cfg.method) if matcher is not None else cfg.method
     K = recording.intrinsics
-    # wall seconds per stage; "retrack" is the part of the others spent on re-tracked sub-steps
+    # wall seconds per stage ("load": waiting for frames; "retrack": the part of the others spent on re-tracked
+    # sub-steps)
     timings = {"load": 0.0, "correspondences": 0.0, "fit": 0.0, "refine": 0.0, "hand_gate": 0.0, "retrack": 0.0}
 
-    def load(i: int) -> tuple[np.ndarray, np.ndarray]:
-        t = time.perf_counter()
-        out = recording.rgb(i), recording.depth(i)
-        timings["load"] += time.perf_counter() - t
-        return out
+    # the sampled frames decoded ahead in a background thread (closed below; on an error, when collected)
+    loader = FrameLoader(recording, frames)
+    frame = loader.get
 
     # Object frame: origin at the object's point centroid at frames[0], camera orientation.
-    rgb_a, depth_a = load(frames[0])
+    rgb_a, depth_a = frame(frames[0])
     mask0 = recording.mask(MaskKind.OBJECT, frames[0])
     if (mask0 is None or not mask0.any()) and tracking_mask(recording, frames[0], cfg.min_object_pixels)[0] is None:
         mask0 = recording.require_mask(MaskKind.OBJECT, frames[0])  # raises, naming the missing mask
@@ -176,15 +185,6 @@ def extract_trajectory(
     steps: list[StepMetrics] = []
     poses = [T0]
     n_steps = len(frames) - 1
-    cache: dict[int, tuple[np.ndarray, np.ndarray]] = {frames[0]: (rgb_a, depth_a)}
-
-    def frame(i: int) -> tuple[np.ndarray, np.ndarray]:
-        if i not in cache:
-            if len(cache) > 8:
-                cache.clear()
-            cache[i] = load(i)
-        return cache[i]
-
     proxied: set[int] = set()
     sparse: set[tuple[int, int, bool]] = set()  # (fa, fb, with_hand) steps under min_flow_coverage
     disputed: set[tuple[int, int, bool]] = set()  # steps whose refinement was rejected (guard or held-out check)
@@ -219,9 +219,10 @@ def extract_trajectory(
             return f"no object mask at frame {fa}"
         (ra, da), (rb, db) = frame(fa), frame(fb)
         mask_b = mask_b if cfg.mask_images else None
+        hand_region = with_hand or any(tracking_mask(recording, f, cfg.min_object_pixels)[1] for f in (fa, fb))
         try:
             fit, n_corr, tt, _ = estimate_motion(
-                method, ra, da, mask_a, rb, db, K, K,
+                hand_method if hand_region else method, ra, da, mask_a, rb, db, K, K,
                 mask_b=mask_b,
                 threshold=cfg.ransac_threshold,
                 iterations=cfg.ransac_iterations,
@@ -483,6 +484,9 @@ def extract_trajectory(
             "hand?): tracked together with the hand holding it there"
         )
 
+    loader.close()
+    timings["load"] = loader.wait_s
+
     # Hand position at t_start (the first sampled frame), in the object frame.
     report(0.96, "hand position")
     hand_in_object: list[float] | None = None
@@ -491,7 +495,7 @@ def extract_trajectory(
     if hand_mask is None or not hand_mask.any():
         warns.append(f"no hand mask at frame {frames[0]}: hand position unknown")
     else:
-        p, _ = hand_position(hand_mask, recording.depth(frames[0]), K, max_window=cfg.hand_max_window)
+        p, _ = hand_position(hand_mask, depth_a, K, max_window=cfg.hand_max_window)
         if p is None:
             warns.append(f"no valid depth near the hand-mask centre at frame {frames[0]}: hand position unknown")
         else:

@@ -86,6 +86,11 @@ class DisFlowConfig:
     # moved by the peak, so the object dominates DIS's coarse levels instead of the (moved) static background.
     # None = off.
     coarse_crop: int | None = 16
+    # A source region (mask_a) of more pixels than this gets its flow one pyramid level coarser (DIS's finest
+    # scale one above the preset's: the medium preset's half resolution becomes a quarter), upsampled bilinearly
+    # by DIS: ~3x less flow time on a large object, whose fine alignment the extraction's direct refinement does
+    # anyway (ExtractConfig.flow_coarse_above, docs/core.md). None = never.
+    coarse_above: int | None = None
 
     def __post_init__(self) -> None:
         if self.preset not in _PRESETS:
@@ -105,6 +110,8 @@ class DisFlowConfig:
             raise InvalidConfig(f"stride must be an integer >= 1, got {self.stride!r}")
         if self.coarse_crop is not None and (int(self.coarse_crop) != self.coarse_crop or self.coarse_crop < 0):
             raise InvalidConfig(f"coarse_crop must be None or an integer >= 0, got {self.coarse_crop!r}")
+        if self.coarse_above is not None and (int(self.coarse_above) != self.coarse_above or self.coarse_above < 0):
+            raise InvalidConfig(f"coarse_above must be None or an integer >= 0 pixels, got {self.coarse_above!r}")
         if self.max_points is not None and (int(self.max_points) != self.max_points or self.max_points < 1):
             raise InvalidConfig(f"max_points must be None or an integer >= 1, got {self.max_points!r}")
 
@@ -134,9 +141,18 @@ class DisFlow:
         """(H, W) bool: the pixels of ``mask`` with a 8-neighbour outside it (its silhouette)."""
         return mask & ~cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
 
-    def _flow(self) -> cv2.DISOpticalFlow:
+    def _flow(self, coarse: bool = False) -> cv2.DISOpticalFlow:
+        """A DIS instance of the preset (``coarse``: its finest pyramid level one above the preset's)."""
         # A fresh instance per call: DIS objects keep state and are not safe to share between threads.
-        return cv2.DISOpticalFlow.create(_PRESETS[self.config.preset])
+        dis = cv2.DISOpticalFlow.create(_PRESETS[self.config.preset])
+        if coarse:
+            dis.setFinestScale(dis.getFinestScale() + 1)
+        return dis
+
+    def _coarse(self, mask_a: np.ndarray | None) -> bool:
+        """Whether the flow of source region ``mask_a`` is computed one level coarser (``coarse_above``)."""
+        limit = self.config.coarse_above
+        return limit is not None and mask_a is not None and int(np.count_nonzero(mask_a)) > limit
 
     def flow_pair(
         self,
@@ -155,8 +171,9 @@ class DisFlow:
         """
         cfg = self.config
         self.last_shift: np.ndarray | None = None
+        coarse = self._coarse(mask_a)
         if not (cfg.coarse_init and mask_a is not None and mask_a.any()):
-            return self._calc(gray_a, gray_b)
+            return self._calc(gray_a, gray_b, coarse)
         est = estimate_object_shift(
             gray_a, gray_b, mask_a, context_px=cfg.coarse_context, search_px=cfg.coarse_search,
             scale=cfg.coarse_scale,
@@ -177,7 +194,9 @@ class DisFlow:
         best: tuple[int, np.ndarray, np.ndarray, np.ndarray | None] | None = None
         for shift in candidates:
             forward, backward = (
-                self._calc(gray_a, gray_b) if shift is None else self._calc_shifted(gray_a, gray_b, shift)
+                self._calc(gray_a, gray_b, coarse)
+                if shift is None
+                else self._calc_shifted(gray_a, gray_b, shift, coarse)
             )
             target = points + forward[vs, us]
             fb_error = np.linalg.norm(target + sample_bilinear(backward, target) - points, axis=1)
@@ -191,7 +210,7 @@ class DisFlow:
             if consistent >= _ACCEPT * len(points):
                 break
         assert best is not None
-        if cfg.coarse_crop is not None and rgb is not None:
+        if cfg.coarse_crop is not None and rgb is not None and len(candidates) > 1:  # windows of the NCC peaks
             best = self._window_fallback(gray_a, gray_b, mask_a, rgb, candidates[1:], points, best)
         self.last_shift = best[3]
         return best[1], best[2]
@@ -265,13 +284,15 @@ class DisFlow:
             backward[by0:by1, bx0:bx1] = b[by0 - oy : by1 - oy, bx0 - ox : bx1 - ox] - s.astype(np.float32)
         return forward, backward
 
-    def _calc(self, gray_a: np.ndarray, gray_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dis = self._flow()
+    def _calc(self, gray_a: np.ndarray, gray_b: np.ndarray, coarse: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        dis = self._flow(coarse)
         forward = dis.calc(gray_a, gray_b, None)  # type: ignore[call-overload]
         backward = dis.calc(gray_b, gray_a, None)  # type: ignore[call-overload]
         return forward, backward
 
-    def _calc_shifted(self, gray_a: np.ndarray, gray_b: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _calc_shifted(
+        self, gray_a: np.ndarray, gray_b: np.ndarray, shift: np.ndarray, coarse: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The flow pair with image b moved back by the integer-rounded ``shift`` (b'(x) = b(x + s)), so DIS
         sees the object where it is in a and only has a small residual to find; both flows are then put
         back into b's coordinates: forward = f' + s, backward(q) = bw'(q - s) - s."""
@@ -279,7 +300,7 @@ class DisFlow:
         h, w = gray_a.shape
         back = np.array([[1.0, 0.0, -s[0]], [0.0, 1.0, -s[1]]])  # dst(x) = src(x + s)
         moved_b = cv2.warpAffine(gray_b, back, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-        forward, backward = self._calc(gray_a, moved_b)
+        forward, backward = self._calc(gray_a, moved_b, coarse)
         forward += s.astype(np.float32)
         ahead = np.array([[1.0, 0.0, s[0]], [0.0, 1.0, s[1]]])  # dst(q) = src(q - s)
         backward = cv2.warpAffine(backward, ahead, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)

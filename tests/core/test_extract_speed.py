@@ -121,3 +121,39 @@ def test_an_object_too_small_for_a_good_step_goes_to_the_hand_without_object_onl
     assert not any(s.weak for s in doc.steps), "the hand-tracked steps are good (the test's premise)"
     assert len(matcher.sources) == 4  # per step: the object alone, then the object and the hand
     assert any("tracked together with the hand" in w for w in doc.warnings)
+
+
+def test_depth_at_validity_is_the_row_reduction() -> None:
+    """depth_at's four-neighbour test (element-wise max/min) equals the (N, 4) row max/min formula."""
+    from ditto_core.tracking import depth_at
+
+    rng = np.random.default_rng(2)
+    depth = (0.5 + 0.02 * rng.random((60, 80))).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.05] = np.nan
+    depth[rng.random(depth.shape) < 0.02] = 0.0
+    depth[:20] += 0.3  # a depth step
+    uv = rng.random((5000, 2)) * [84, 64] - 2
+    z = depth_at(depth, uv)
+    u0, v0 = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    inside = (u0 >= 0) & (u0 < 79) & (v0 >= 0) & (v0 < 59)
+    a, b = u0[inside], v0[inside]
+    q = np.stack([depth[b, a], depth[b, a + 1], depth[b + 1, a], depth[b + 1, a + 1]], axis=1).astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(q), axis=1) & (q.max(axis=1) - q.min(axis=1) < 0.01)
+    fu, fv = (uv[:, 0] - u0)[inside], (uv[:, 1] - v0)[inside]
+    bil = (q[:, 0] * (1 - fu) + q[:, 1] * fu) * (1 - fv) + (q[:, 2] * (1 - fu) + q[:, 3] * fu) * fv
+    assert ok.any() and (~ok).any()
+    assert np.array_equal(z[inside][ok], bil[ok])
+
+
+def test_extraction_gives_dis_the_coarse_flow_limit() -> None:
+    from ditto_core.errors import InvalidConfig
+    from ditto_core.trajectory import ExtractConfig, extraction_method
+
+    assert extraction_method(ExtractConfig()).config.coarse_above == ExtractConfig().flow_coarse_above  # type: ignore[attr-defined]
+    assert extraction_method(ExtractConfig(flow_coarse_above=None)).config.coarse_above is None  # type: ignore[attr-defined]
+    own = ExtractConfig(method_options={"coarse_above": 7})  # the method's own option wins
+    assert extraction_method(own).config.coarse_above == 7  # type: ignore[attr-defined]
+    assert extraction_method(ExtractConfig(method="sift")).name == "sift"
+    with pytest.raises(InvalidConfig, match="flow_coarse_above"):
+        ExtractConfig(flow_coarse_above=-1)

@@ -108,3 +108,59 @@ def test_refinement_options_are_validated() -> None:
         with pytest.raises(InvalidConfig, match="refine_"):
             ExtractConfig(**bad)  # type: ignore[arg-type]
     assert ExtractConfig().to_dict()["refine"] is True
+
+
+def test_organised_cloud_is_the_cross_product_of_central_differences() -> None:
+    """Points and normals per component equal the array formulas (np.cross, np.linalg.norm) bit for bit."""
+    from ditto_core.camera import Intrinsics, valid_depth
+    from ditto_core.direct_alignment import _organised_cloud
+
+    rng = np.random.default_rng(3)
+    K = Intrinsics(fx=500.0, fy=510.0, cx=320.0, cy=240.0, width=640, height=480)
+    depth = (0.6 + 0.05 * rng.random((40, 50))).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.05] = np.nan
+    depth[5:9, 10:14] = 0.0
+    ok = valid_depth(depth)
+    d = np.where(ok, depth, 0.0).astype(np.float32)
+    d = cv2.GaussianBlur(d, (0, 0), 1.0) / np.maximum(cv2.GaussianBlur(ok.astype(np.float32), (0, 0), 1.0), 1e-6)
+    d = d.astype(np.float32)
+    d[~ok] = np.nan
+    uu, vv = np.meshgrid(np.arange(50, dtype=np.float32) + 7, np.arange(40, dtype=np.float32) + 11)
+    P_ref = np.dstack([(uu - K.cx) / K.fx * d, (vv - K.cy) / K.fy * d, d]).astype(np.float32)
+    du, dv = np.full_like(P_ref, np.nan), np.full_like(P_ref, np.nan)
+    du[:, 1:-1], dv[1:-1] = P_ref[:, 2:] - P_ref[:, :-2], P_ref[2:] - P_ref[:-2]
+    N_ref = np.cross(du, dv)
+    N_ref /= np.maximum(np.linalg.norm(N_ref, axis=2, keepdims=True), 1e-12)
+    P, N = _organised_cloud(depth, K, 7, 11)
+    assert P.dtype == N.dtype == np.float32 and P.shape == N.shape == (40, 50, 3)
+    assert np.array_equal(P, P_ref, equal_nan=True) and np.array_equal(N, N_ref, equal_nan=True)
+    # a point's channels and a normal's are NaN together (the refinement tests one channel)
+    assert np.array_equal(np.isnan(P).any(axis=2), np.isnan(P).all(axis=2))
+    assert np.array_equal(np.isnan(N).any(axis=2), np.isnan(N).all(axis=2))
+
+
+def test_refinement_is_the_same_wherever_the_object_lies_in_the_image(pair: dict[str, object]) -> None:
+    """The refinement works on the masks' boxes: embedding both frames in a larger image (the object away from
+    every border, the intrinsics' principal point moved with it) changes nothing but the pixel offsets."""
+    from ditto_core.camera import Intrinsics
+
+    K = pair["K"]
+    assert isinstance(K, Intrinsics)
+    true = pair["true"]
+    assert isinstance(true, np.ndarray)
+    start = se3_exp(np.array([0.01, -0.008, 0.006]), np.array([0.002, -0.001, 0.0015])) @ true
+    dx, dy = 37, 21
+
+    def big(x: np.ndarray, fill: object) -> np.ndarray:
+        out = np.full((x.shape[0] + 60, x.shape[1] + 80, *x.shape[2:]), fill, dtype=x.dtype)
+        out[dy : dy + x.shape[0], dx : dx + x.shape[1]] = x
+        return out
+
+    K2 = Intrinsics(fx=K.fx, fy=K.fy, cx=K.cx + dx, cy=K.cy + dy, width=K.width + 80, height=K.height + 60)
+    keys = ("gray_a", "depth_a", "mask_a", "gray_b", "depth_b", "mask_b")
+    fills = {"gray_a": 0, "gray_b": 0, "depth_a": np.nan, "depth_b": np.nan, "mask_a": False, "mask_b": False}
+    small = refine_motion_direct(*(pair[k] for k in keys), K, start)  # type: ignore[arg-type]
+    large = refine_motion_direct(*(big(pair[k], fills[k]) for k in keys), K2, start)  # type: ignore[arg-type]
+    assert small.iterations == large.iterations and small.used == large.used
+    assert np.array_equal(small.sample + [dx, dy], large.sample)
+    assert np.allclose(small.T_b_a, large.T_b_a, atol=1e-9)

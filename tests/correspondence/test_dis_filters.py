@@ -172,7 +172,7 @@ def test_window_fallback_recovers_when_the_shifted_whole_image_flow_fails(monkey
     (then moving) background; simulated here by a whole-image shifted flow that matches nothing. The window
     fallback then finds the object; without colour-consistent support (b painted over) it takes nothing."""
 
-    def lost(self, gray_a, gray_b, shift):  # type: ignore[no-untyped-def]
+    def lost(self, gray_a, gray_b, shift, coarse=False):  # type: ignore[no-untyped-def]
         h, w = gray_a.shape
         return np.zeros((h, w, 2), np.float32), np.full((h, w, 2), 1e4, np.float32)
 
@@ -189,3 +189,37 @@ def test_window_fallback_recovers_when_the_shifted_whole_image_flow_fails(monkey
     empty_b = np.where(pair.mask_b[..., None], pair.image_a[:1, :1], pair.image_b).astype(np.uint8)
     none = DisFlow()
     assert correct(none(pair.image_a, empty_b, pair.mask_a)) == 0 and none.last_shift is None
+
+
+def test_large_regions_get_the_flow_one_level_coarser(monkeypatch: pytest.MonkeyPatch) -> None:
+    """coarse_above: a source region of more pixels gets DIS's finest scale one above the preset's, a smaller one
+    the preset's; the coarser flow of a plain small motion stays within a pixel (the refinement's basin)."""
+    pair = make_pair()
+    n = int(pair.mask_a.sum())
+    scales: list[int] = []
+    create = cv2.DISOpticalFlow.create
+
+    def spy(preset: int) -> cv2.DISOpticalFlow:
+        dis = create(preset)
+        real = dis.calc
+
+        class Wrapped:
+            def calc(self, a, b, flow):  # type: ignore[no-untyped-def]
+                scales.append(dis.getFinestScale())
+                return real(a, b, flow)
+
+            def __getattr__(self, name):  # type: ignore[no-untyped-def]
+                return getattr(dis, name)
+
+        return Wrapped()  # type: ignore[return-value]
+
+    monkeypatch.setattr(cv2.DISOpticalFlow, "create", spy)
+    fine = DisFlow(DisFlowConfig(coarse_above=n))(pair.image_a, pair.image_b, pair.mask_a)  # n is not above n
+    assert set(scales) == {1}  # the medium preset's
+    scales.clear()
+    coarse = DisFlow(DisFlowConfig(coarse_above=n - 1))(pair.image_a, pair.image_b, pair.mask_a)
+    assert set(scales) == {2}
+    err = np.linalg.norm(coarse.points_b - pair.true_b(coarse.points_a), axis=1)
+    assert len(coarse) > 0.8 * len(fine) and np.median(err) < 1.0
+    with pytest.raises(InvalidConfig, match="coarse_above"):
+        DisFlowConfig(coarse_above=-5)
