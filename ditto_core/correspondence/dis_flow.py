@@ -88,7 +88,7 @@ class DisFlowConfig:
     coarse_crop: int | None = 16
     # A source region (mask_a) of more pixels than this gets its flow one pyramid level coarser (DIS's finest
     # scale one above the preset's: the medium preset's half resolution becomes a quarter), upsampled bilinearly
-    # by DIS: ~3x less flow time on a large object, whose fine alignment the extraction's direct refinement does
+    # by DIS: much less flow time on a large object, whose fine alignment the extraction's direct refinement does
     # anyway (ExtractConfig.flow_coarse_above, docs/core.md). None = never.
     coarse_above: int | None = None
 

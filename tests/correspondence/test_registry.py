@@ -56,7 +56,7 @@ def test_method_options() -> None:
     assert method_options("dis") == (
         "preset", "fb_threshold", "stride", "max_points", "seed", "color_threshold", "color_edge_raw", "erode_px",
         "erode_min_keep", "coarse_init", "coarse_context", "coarse_search", "coarse_scale", "coarse_min_shift",
-        "coarse_min_gain", "coarse_crop",
+        "coarse_min_gain", "coarse_crop", "coarse_above",
     )  # fmt: skip
 
 
