@@ -16,7 +16,8 @@ task first) it reports:
   masks versus from the GT masks, both against the GT motion, with the product's T = 11 sampled frames and with
   every frame of the grasp (the stress test): :func:`motion_error`, the mean displacement of the GT object's
   points under the chained motions since the first sampled frame (origin-independent), its rotation angle, and
-  whether ours loses at most 20 % (:func:`loses_at_most`; the target is judged on the product's T = 11).
+  whether ours loses at most 20 % (:func:`loses_at_most`; the target is judged on the product's T = 11), counted
+  for the point displacement (translation and rotation together) and for the rotation angle alone.
 
 Writes a JSON file and prints a markdown table.
 """
@@ -278,8 +279,12 @@ def _traj_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
                 out[f"traj_{proto}_{key.split('_')[0]}_{unit}_{name}_masks"] = 1000 * float(
                     np.mean([t[name][key] for t in rs])
                 )
+        # "accuracy" of the target: the points' displacement (translation and rotation together) and, on its own,
+        # the rotation angle; both counts are reported
         ok = sum(loses_at_most(t["gt"]["point_m"], t["ours"]["point_m"]) for t in rs)
         out[f"traj_{proto}_ours_within_20pct"] = f"{ok}/{len(rs)}"
+        ok_r = sum(loses_at_most(t["gt"]["rotation_rad"], t["ours"]["rotation_rad"]) for t in rs)
+        out[f"traj_{proto}_ours_rotation_within_20pct"] = f"{ok_r}/{len(rs)}"
     return out
 
 
@@ -366,19 +371,19 @@ def main(argv: list[str] | None = None) -> int:
     print(
         "| task | object IoU | secondary IoU / none ok | hand IoU | t_start err | t_stop err | empty obj in grasp "
         "| s/frame wall / CPU | start-up wall / CPU (s) | motion err T=11 GT / ours (mm) | rot T=11 GT / ours (mrad) "
-        "| motion err every frame GT / ours (mm) |"
+        "| motion err every frame GT / ours (mm) | rot every frame GT / ours (mrad) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         cols = []
-        for proto, keys in (("product", ("point_m", "rotation_rad")), ("every", ("point_m",))):
+        for proto, keys in (("product", ("point_m", "rotation_rad")), ("every", ("point_m", "rotation_rad"))):
             t = r.get(f"traj_{proto}")
             for key in keys:
                 if t is None:
                     cols.append(str(r.get(f"traj_{proto}_error", "-")))
                     continue
                 g, o = t["gt"][key] * 1000, t["ours"][key] * 1000
-                mark = "" if key != "point_m" or loses_at_most(g, o) else " (> +20 %)"
+                mark = "" if loses_at_most(g, o) else " (> +20 %)"
                 cols.append(f"{g:.2f} / {o:.2f}{mark}")
         sec = _fmt(r.get("secondary_iou"))
         if "secondary_none_correct" in r:

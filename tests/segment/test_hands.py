@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ditto_core.recording import MaskKind
-from ditto_core.segment.hands import HandConfig, HandDetector, HandSource, hull_mask, skin_mask
+from ditto_core.segment.hands import HandConfig, HandDetector, HandSource, hull_mask, object_margin, skin_mask
 
 from .conftest import real_frame
 
@@ -42,3 +42,22 @@ def test_hull_mask_covers_landmarks_and_skin_range() -> None:
     skin = np.full((2, 2, 3), (222, 173, 143), np.uint8)
     blue = np.full((2, 2, 3), (40, 90, 200), np.uint8)
     assert skin_mask(skin).all() and not skin_mask(blue).any()
+
+
+def test_object_margin_spares_the_arm_in_front_of_the_object() -> None:
+    """The margin kept out of the hand's changed regions around a tracked object: the object's own depth and
+    behind stay out, pixels clearly in front of it (an arm passing over it) and far from it are free."""
+    depth = np.full((60, 80), 0.70)
+    obj = np.zeros((60, 80), dtype=bool)
+    obj[20:40, 20:40] = True  # the object's surface at 0.70 m
+    depth[10:50, 42:44] = 0.65  # an arm 5 cm in front, 2-3 px right of the object
+    depth[10:50, 16:18] = 0.695  # the object's moved edge 2-3 px left of it, at its depth
+    depth[25, 45] = np.nan  # no depth: stays in the margin
+    m = object_margin(obj, depth, HandConfig(object_margin=7))
+    assert m[20:40, 20:40].all()  # the object itself
+    assert not m[20:40, 42:44].any()  # the arm in front: not margin
+    assert m[20:40, 16:18].all() and m[25, 45]  # the moved edge and the depth-less pixel: margin
+    assert not m[0:5].any()  # beyond 7 px
+    # off: the plain dilation
+    plain = object_margin(obj, depth, HandConfig(object_margin=7, margin_in_front=0.0))
+    assert plain[20:40, 42:44].all() and plain.sum() > m.sum()

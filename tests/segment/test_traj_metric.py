@@ -101,3 +101,22 @@ def test_small_rotation_errors_are_measured_not_lost_in_the_arccos() -> None:
     np.testing.assert_allclose(me["rotation_rad"], 1e-7 / len(frames), rtol=1e-6)
     _, r = _traj_error(_traj(gt, frames, gt.object_centroid_cam[1], extra={4: err}), gt)
     np.testing.assert_allclose(r, 1e-7 / len(frames), rtol=1e-6)
+
+
+def test_summary_counts_the_rotation_on_its_own() -> None:
+    from ditto_core.segment.evaluate import _traj_summary
+
+    def row(gt_pt: float, our_pt: float, gt_rot: float, our_rot: float) -> dict:
+        side = {"step_m": 0.0}
+        return {
+            "traj_product": {
+                "gt": {**side, "point_m": gt_pt, "rotation_rad": gt_rot},
+                "ours": {**side, "point_m": our_pt, "rotation_rad": our_rot},
+            }
+        }
+
+    # the points within 20 % on both episodes, the rotation angle on the first only
+    s = _traj_summary([row(1e-3, 1.1e-3, 2e-3, 2.2e-3), row(1e-3, 0.9e-3, 2e-3, 5e-3)])
+    assert s["traj_product_ours_within_20pct"] == "2/2"
+    assert s["traj_product_ours_rotation_within_20pct"] == "1/2"
+    assert "traj_every_ours_within_20pct" not in s
