@@ -59,8 +59,9 @@ class HandConfig:
     border_margin: int = 3  # px: a region touching this border band is an arm entering the view
     object_margin: int = 7  # px dilation of the tracked object removed from the fallback ...
     # ... except pixels this far (m) in front of every tracked-object pixel within the margin (the hand or arm
-    # passing over an object: its outline next to the object is hand, not the object's moved edge); 0: off
-    margin_in_front: float = 0.01
+    # passing over an object: its outline next to the object is hand, not the object's moved edge); 0: off.
+    # 1 cm took the synthetic release test's t_stop from +2 to +3 frames (the retreating fist counted closer)
+    margin_in_front: float = 0.02
 
 
 @dataclass(frozen=True)
