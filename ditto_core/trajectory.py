@@ -148,8 +148,10 @@ def extract_trajectory(
     report(0.0, "sampling frames")
     frames, warns = sample_frames_with_masks(recording, cfg.frames, bad_frames, cfg.min_object_pixels)
     method = matcher if matcher is not None else extraction_method(cfg)
-    # regions of object and hand get the preset's full flow resolution (flow_coarse_above is for large objects)
-    hand_method = method if matcher is not None else extraction_method(dataclasses.replace(cfg, flow_coarse_above=None))
+    # regions of object and hand get the preset's full flow resolution (flow_coarse_above is for large objects;
+    # another method than DIS is not built twice)
+    coarse = matcher is None and cfg.flow_coarse_above is not None and getattr(method, "name", "") == "dis"
+    hand_method = extraction_method(dataclasses.replace(cfg, flow_coarse_above=None)) if coarse else method
     method_name = getattr(method, "name", cfg.method) if matcher is not None else cfg.method
     K = recording.intrinsics
     # wall seconds per stage ("load": waiting for frames; "retrack": the part of the others spent on re-tracked

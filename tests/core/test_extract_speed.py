@@ -157,3 +157,22 @@ def test_extraction_gives_dis_the_coarse_flow_limit() -> None:
     assert extraction_method(ExtractConfig(method="sift")).name == "sift"
     with pytest.raises(InvalidConfig, match="flow_coarse_above"):
         ExtractConfig(flow_coarse_above=-1)
+
+
+def test_a_method_other_than_dis_is_built_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    import ditto_core.trajectory as trajectory
+
+    built: list[str] = []
+    real = trajectory.extraction_method
+
+    def counted(cfg: ExtractConfig):  # type: ignore[no-untyped-def]
+        built.append(cfg.method)
+        return real(cfg)
+
+    monkeypatch.setattr(trajectory, "extraction_method", counted)
+    rec = small_sequence(seed=1).recording
+    extract_trajectory(rec, ExtractConfig(frames=3, method="sift", on_failure="identity"))
+    assert built == ["sift"]
+    built.clear()
+    extract_trajectory(rec, ExtractConfig(frames=3))
+    assert built == ["dis", "dis"]  # DIS: once with the coarse limit, once without (object + hand regions)
