@@ -60,8 +60,9 @@ class HandConfig:
     object_margin: int = 7  # px dilation of the tracked object removed from the fallback ...
     # ... except pixels this far (m) in front of every tracked-object pixel within the margin (the hand or arm
     # passing over an object: its outline next to the object is hand, not the object's moved edge); 0: off.
-    # 1 cm took the synthetic release test's t_stop from +2 to +3 frames (the retreating fist counted closer)
-    margin_in_front: float = 0.02
+    # Off by default: with main's 043a4ce..cabde36 segmentation, 1-2 cm lose test_cli's synthetic secondary
+    # (none instead of the tray); 2 cm measured on the benchmark before those (docs/segmentation.md, session 5)
+    margin_in_front: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ def test_object_margin_spares_the_arm_in_front_of_the_object() -> None:
     depth[10:50, 42:44] = 0.65  # an arm 5 cm in front, 2-3 px right of the object
     depth[10:50, 16:18] = 0.695  # the object's moved edge 2-3 px left of it, at its depth
     depth[25, 45] = np.nan  # no depth: stays in the margin
-    m = object_margin(obj, depth, HandConfig(object_margin=7))
+    m = object_margin(obj, depth, HandConfig(object_margin=7, margin_in_front=0.02))
     assert m[20:40, 20:40].all()  # the object itself
     assert not m[20:40, 42:44].any()  # the arm in front: not margin
     assert m[20:40, 16:18].all() and m[25, 45]  # the moved edge and the depth-less pixel: margin
