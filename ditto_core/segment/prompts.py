@@ -98,7 +98,6 @@ def _continuous_region(depth: np.ndarray, u: float, v: float, radius: int) -> np
     return (lab == lab0) if lab0 > 0 else _disk(shape, u, v, 5)
 
 
-
 def check_prompts(
     prompts: Sequence[Prompt], *, num_frames: int, width: int, height: int, label: str = "the recording"
 ) -> None:
