@@ -158,6 +158,8 @@ def refine_motion_direct(
     support_weight: float = 1.0,
     support_photometric: float | None = None,
     photometric: float = 1.0,
+    stop_rotation: float = 1e-4,
+    stop_translation: float = 1e-5,
 ) -> DirectRefinement:
     """Refine the object motion ``T_b_a`` (a -> b, camera frames, one camera ``K``) on the images themselves.
 
@@ -183,6 +185,8 @@ def refine_motion_direct(
             also from the photometric term's robust scale): a textureless hand's grey values are its shading,
             which changes as it turns under the lights.
         photometric: the object pixels' factor in the photometric term (0: point-to-plane only).
+        stop_rotation, stop_translation: a pass stops when an update turns less than this (rad) and moves less
+            than this (m; 0.1 mrad and 0.01 mm by default).
 
     Returns:
         :class:`DirectRefinement`; ``T_b_a`` is the input unchanged when fewer than 6 pixels can be used.
@@ -309,7 +313,7 @@ def refine_motion_direct(
                 break
             M = se3_exp(dx[:3], dx[3:6]) @ M
             gain, bias = gain + float(dx[6]), bias + float(dx[7])
-            if np.linalg.norm(dx[:3]) < 1e-4 and np.linalg.norm(dx[3:6]) < 1e-5:  # 0.1 mrad, 0.01 mm
+            if np.linalg.norm(dx[:3]) < stop_rotation and np.linalg.norm(dx[3:6]) < stop_translation:
                 break
     return DirectRefinement(M, len(va), used, its, gain, bias, np.stack([ua, va], axis=1))
 

@@ -113,6 +113,16 @@ class ExtractConfig:
     # 0.0121 rad off, 0.0107 with the photometric term alone, 0.0009 with the hand in the geometric term only.
     refine_hand_photometric: float = 0.0
     refine_hand_gate_pixels: int = 1000
+    # Sampling and stopping of the direct refinement. An object region of more than refine_large_above pixels
+    # in frame a (the cabinet door, the drawer front: 15-50k) samples at most refine_large_pixels of its pixels
+    # (and as many of the supporting hand's) instead of refine_options' max_pixels (2000): its pixels spread
+    # over a wide surface, so fewer of them constrain the motion as well; None = never. A Gauss-Newton pass
+    # stops once an update turns less than refine_stop_rotation rad and moves less than refine_stop_translation
+    # m (was 1e-4 / 1e-5; 20x below the step target). Chosen on the rendered benchmark (docs/core.md "Speed").
+    refine_large_above: int | None = 15000
+    refine_large_pixels: int = 1000
+    refine_stop_rotation: float = 5e-4
+    refine_stop_translation: float = 5e-5
     # Accept a refinement only if a residual it did not optimise does not get worse: the correlation of a's
     # interior pixels (>= 5 px inside the masks, the refinement's own sample left out) with b at their
     # projections (direct_alignment.photometric_agreement). The thin paper roll turning upright under the hand:
@@ -159,6 +169,10 @@ class ExtractConfig:
             raise InvalidConfig(f"refine_hand_gate must be > 0 or None, got {self.refine_hand_gate!r}")
         if not 0.0 <= self.refine_hand_photometric <= 1.0:
             raise InvalidConfig(f"refine_hand_photometric must be in [0, 1], got {self.refine_hand_photometric!r}")
+        if self.refine_large_above is not None and self.refine_large_above < 0 or self.refine_large_pixels < 6:
+            raise InvalidConfig("refine_large_above must be None or >= 0 and refine_large_pixels >= 6")
+        if not (self.refine_stop_rotation >= 0 and self.refine_stop_translation >= 0):
+            raise InvalidConfig("refine_stop_rotation and refine_stop_translation must be >= 0")
         if self.refine_hand_gate_pixels < 6:
             raise InvalidConfig(f"refine_hand_gate_pixels must be >= 6, got {self.refine_hand_gate_pixels!r}")
         if self.flow_coarse_above is not None and self.flow_coarse_above < 0:

@@ -76,12 +76,22 @@ def _crop_box(mask: np.ndarray, margin: int | None) -> tuple[int, int, int, int]
 def mean_colour(image: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
     """(3,) mean colour (image dtype, truncated) of (H, W, 3) ``image`` inside ``mask``; None when it is empty.
 
-    Only the mask's box is read (the same pixels in the same order as ``image[mask]``, so the same value)."""
+    Only the mask's box is read. A uint8 image's channel sums are integers: OpenCV's masked mean times the
+    pixel count, rounded, gives them exactly, and that sum over the count is ``image[mask].mean(axis=0)``'s
+    value (numpy sums the same integers exactly in float64), without gathering the pixels."""
+    import cv2
+
     box = mask_bounds(mask)
     if box is None:
         return None
     x0, y0, x1, y1 = box
-    return image[y0:y1, x0:x1][mask[y0:y1, x0:x1]].mean(axis=0).astype(image.dtype)
+    im, m = image[y0:y1, x0:x1], mask[y0:y1, x0:x1]
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        return im[m].mean(axis=0).astype(image.dtype)
+    m8 = np.ascontiguousarray(m, dtype=bool).view(np.uint8)
+    n = cv2.countNonZero(m8)
+    sums = np.rint(np.array(cv2.mean(np.ascontiguousarray(im), m8)[:3]) * n)
+    return (sums / n).astype(image.dtype)
 
 
 def fill_outside(image: np.ndarray, mask: np.ndarray, colour: np.ndarray | None = None) -> np.ndarray:

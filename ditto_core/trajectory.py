@@ -40,6 +40,7 @@ __all__ = [
     "fill_outside",
     "extract_trajectory",
     "extraction_method",
+    "refine_options",
 ]
 
 Progress = Callable[[float, str], None]
@@ -97,6 +98,21 @@ def _gray(rgb: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
+def refine_stop(cfg: ExtractConfig) -> dict[str, float]:
+    """The direct refinement's stopping thresholds of ``cfg`` (keyword arguments of refine_motion_direct)."""
+    return {"stop_rotation": cfg.refine_stop_rotation, "stop_translation": cfg.refine_stop_translation}
+
+
+def refine_options(cfg: ExtractConfig, region_pixels: int) -> dict[str, Any]:
+    """Keyword arguments of refine_motion_direct for an object region of ``region_pixels`` pixels in frame a:
+    the stopping thresholds, at most ``cfg.refine_large_pixels`` sampled pixels above
+    ``cfg.refine_large_above``, then ``cfg.refine_options`` (which win)."""
+    opts: dict[str, Any] = refine_stop(cfg)
+    if cfg.refine_large_above is not None and region_pixels > cfg.refine_large_above:
+        opts["max_pixels"] = cfg.refine_large_pixels
+    return {**opts, **dict(cfg.refine_options)}
+
+
 def hand_slip(
     gray_a: np.ndarray, depth_a: np.ndarray, hand_a: np.ndarray, gray_b: np.ndarray, depth_b: np.ndarray,
     hand_b: np.ndarray, K: Intrinsics, T_b_a: np.ndarray, seed: int, cfg: ExtractConfig,
@@ -109,7 +125,7 @@ def hand_slip(
     Args:
         gray_a, gray_b: (H, W) grey images; depth_a, depth_b: (H, W) metres; hand_a, hand_b: (H, W) bool hand
             masks; K: the camera; T_b_a: (4, 4) the object's motion a -> b; seed: the pixel subset's seed."""
-    opts = {**dict(cfg.refine_options), "max_pixels": cfg.refine_hand_gate_pixels}
+    opts = {**refine_stop(cfg), **dict(cfg.refine_options), "max_pixels": cfg.refine_hand_gate_pixels}
     ref = refine_motion_direct(gray_a, depth_a, hand_a, gray_b, depth_b, hand_b, K, T_b_a, seed=seed, **opts)
     if ref.used < cfg.refine_min_pixels // 2:
         return float("inf")
@@ -269,6 +285,7 @@ def extract_trajectory(
             return M
         hand = cfg.refine_with_hand and can_add_hand(fa, fb)
         ga, gb = _gray(ra), _gray(rb)
+        n_region = len(pts)  # the object's pixels with valid depth in a (the sample size rule's region size)
 
         def attempt(
             ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
@@ -277,7 +294,7 @@ def extract_trajectory(
             """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
             t = time.perf_counter()
             ref = refine_motion_direct(
-                ga, da, ma, gb, db, mb, K, M, seed=seed, **(support or {}), **dict(cfg.refine_options)
+                ga, da, ma, gb, db, mb, K, M, seed=seed, **(support or {}), **refine_options(cfg, n_region)
             )
             timings["refine"] += time.perf_counter() - t
             if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:

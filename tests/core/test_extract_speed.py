@@ -176,3 +176,21 @@ def test_a_method_other_than_dis_is_built_once(monkeypatch: pytest.MonkeyPatch) 
     built.clear()
     extract_trajectory(rec, ExtractConfig(frames=3))
     assert built == ["dis", "dis"]  # DIS: once with the coarse limit, once without (object + hand regions)
+
+
+def test_mean_colour_is_numpys_truncated_mean() -> None:
+    # random images and masks, a third of them uniform (integer means, where a rounding error would truncate
+    # one value lower), and a non-uint8 image (the plain path)
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        h, w = (int(x) for x in rng.integers(1, 120, 2))
+        img = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+        if trial % 3 == 0:
+            img[:] = rng.integers(0, 256, 3, dtype=np.uint8)
+        m = rng.random((h, w)) < rng.random()
+        if not m.any():
+            assert mean_colour(img, m) is None
+            continue
+        np.testing.assert_array_equal(mean_colour(img, m), img[m].mean(axis=0).astype(np.uint8))
+        f = img.astype(np.float32) / 7
+        np.testing.assert_array_equal(mean_colour(f, m), f[m].mean(axis=0))

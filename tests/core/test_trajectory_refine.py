@@ -164,3 +164,35 @@ def test_refinement_is_the_same_wherever_the_object_lies_in_the_image(pair: dict
     assert small.iterations == large.iterations and small.used == large.used
     assert np.array_equal(small.sample + [dx, dy], large.sample)
     assert np.allclose(small.T_b_a, large.T_b_a, atol=1e-9)
+
+
+def test_a_looser_stop_runs_fewer_iterations_and_stays_close(pair: dict[str, object]) -> None:
+    true = pair["true"]
+    assert isinstance(true, np.ndarray)
+    c = _centroid(pair)
+    start = true @ se3_exp(np.array([0.01, -0.02, 0.02]), np.zeros(3))
+    args = (pair["gray_a"], pair["depth_a"], pair["mask_a"], pair["gray_b"], pair["depth_b"], pair["mask_b"],
+            pair["K"], start)  # fmt: skip
+    every = refine_motion_direct(*args, stop_rotation=0.0, stop_translation=0.0)  # type: ignore[arg-type]
+    tight = refine_motion_direct(*args)  # type: ignore[arg-type]
+    loose = refine_motion_direct(*args, stop_rotation=5e-4, stop_translation=5e-5)  # type: ignore[arg-type]
+    assert every.iterations == 16  # two passes of 8, never stopped early
+    assert loose.iterations < every.iterations and loose.iterations <= tight.iterations <= every.iterations
+    for ref in (tight, loose):
+        r, t = motion_change(ref.T_b_a, true, c)
+        assert r < 0.004 and t < 0.0005, (r, t)
+
+
+def test_large_regions_sample_fewer_pixels() -> None:
+    from ditto_core.errors import InvalidConfig
+    from ditto_core.trajectory import ExtractConfig, refine_options
+
+    cfg = ExtractConfig()
+    assert refine_options(cfg, 15000) == {"stop_rotation": 5e-4, "stop_translation": 5e-5}
+    assert refine_options(cfg, 15001)["max_pixels"] == 1000
+    assert "max_pixels" not in refine_options(ExtractConfig(refine_large_above=None), 10**6)
+    # explicit refine_options win over the size rule
+    assert refine_options(ExtractConfig(refine_options={"max_pixels": 3000}), 10**6)["max_pixels"] == 3000
+    for bad in ({"refine_large_pixels": 5}, {"refine_large_above": -1}, {"refine_stop_rotation": -1.0}):
+        with pytest.raises(InvalidConfig, match="refine_"):
+            ExtractConfig(**bad)  # type: ignore[arg-type]
