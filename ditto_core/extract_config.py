@@ -113,12 +113,13 @@ class ExtractConfig:
     # 0.0121 rad off, 0.0107 with the photometric term alone, 0.0009 with the hand in the geometric term only.
     refine_hand_photometric: float = 0.0
     refine_hand_gate_pixels: int = 1000
-    # Sampling and stopping of the direct refinement. An object region of more than refine_large_above pixels
-    # in frame a (the cabinet door, the drawer front: 15-50k) samples at most refine_large_pixels of its pixels
-    # (and as many of the supporting hand's) instead of refine_options' max_pixels (2000): its pixels spread
-    # over a wide surface, so fewer of them constrain the motion as well; None = never. A Gauss-Newton pass
-    # stops once an update turns less than refine_stop_rotation rad and moves less than refine_stop_translation
-    # m (was 1e-4 / 1e-5; 20x below the step target). Chosen on the rendered benchmark (docs/core.md "Speed").
+    # Sampling and stopping of the direct refinement. An object mask of more than refine_large_above pixels in
+    # frame a (the cabinet door, the drawer front: 15-50k; a hand joining as support is not counted) samples at
+    # most refine_large_pixels of its pixels (and as many of the supporting hand's) instead of refine_options'
+    # max_pixels (2000): its pixels spread over a wide surface, so fewer of them constrain the motion as well;
+    # None = never. A Gauss-Newton pass stops once an update turns less than refine_stop_rotation rad and moves
+    # less than refine_stop_translation m (was 1e-4 / 1e-5; 20x below the step target). Chosen on the rendered
+    # benchmark (docs/core.md "Speed").
     refine_large_above: int | None = 15000
     refine_large_pixels: int = 1000
     refine_stop_rotation: float = 5e-4
@@ -129,6 +130,9 @@ class ExtractConfig:
     # the refinement's optimum itself was 0.10-0.13 rad off (from the true motion too), the check rejects it.
     refine_validate: bool = True
     refine_validate_slack: float = 1.2
+    # The check's correlation is taken on at most this many of a's held-out pixels (a seeded subset; the door
+    # and the drawer front have 10-45k, the small objects fewer); None = all.
+    refine_validate_pixels: int | None = None
     # A step whose refinement is rejected (divergence guard or held-out check: flow and image disagree) is
     # re-estimated through the intermediate frames like a sparse one, split at most this many levels deep for
     # that reason (0 = never; each level costs two more flows); it replaces the step only when not weak. Two

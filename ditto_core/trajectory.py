@@ -104,7 +104,8 @@ def refine_stop(cfg: ExtractConfig) -> dict[str, float]:
 
 
 def refine_options(cfg: ExtractConfig, region_pixels: int) -> dict[str, Any]:
-    """Keyword arguments of refine_motion_direct for an object region of ``region_pixels`` pixels in frame a:
+    """Keyword arguments of refine_motion_direct for an object region of ``region_pixels`` pixels in frame a (its
+    mask; a hand joining as support is not counted):
     the stopping thresholds, at most ``cfg.refine_large_pixels`` sampled pixels above
     ``cfg.refine_large_above``, then ``cfg.refine_options`` (which win)."""
     opts: dict[str, Any] = refine_stop(cfg)
@@ -285,7 +286,6 @@ def extract_trajectory(
             return M
         hand = cfg.refine_with_hand and can_add_hand(fa, fb)
         ga, gb = _gray(ra), _gray(rb)
-        n_region = len(pts)  # the object's pixels with valid depth in a (the sample size rule's region size)
 
         def attempt(
             ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
@@ -293,9 +293,8 @@ def extract_trajectory(
         ) -> np.ndarray | None:  # fmt: skip
             """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
             t = time.perf_counter()
-            ref = refine_motion_direct(
-                ga, da, ma, gb, db, mb, K, M, seed=seed, **(support or {}), **refine_options(cfg, n_region)
-            )
+            opts = refine_options(cfg, int(np.count_nonzero(ma)))  # ma: the object's own mask (any hand: support)
+            ref = refine_motion_direct(ga, da, ma, gb, db, mb, K, M, seed=seed, **(support or {}), **opts)
             timings["refine"] += time.perf_counter() - t
             if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
                 return M
@@ -304,7 +303,10 @@ def extract_trajectory(
                 return None
             if cfg.refine_validate:
                 ca, cb = check
-                (c0, c1), _ = photometric_agreement(ga, da, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample)
+                (c0, c1), _ = photometric_agreement(
+                    ga, da, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample,
+                    max_pixels=cfg.refine_validate_pixels, seed=seed,
+                )  # fmt: skip
                 if not (1.0 - c1) <= cfg.refine_validate_slack * (1.0 - c0):  # held-out pixels agree less (or NaN)
                     return None
             return ref.T_b_a
