@@ -331,8 +331,6 @@ def photometric_agreement(
     sigma: float = 0.8,
     exclude: np.ndarray | None = None,
     min_pixels: int = 100,
-    max_pixels: int | None = None,
-    seed: int = 0,
 ) -> tuple[list[float], int]:
     """Held-out check of candidate motions a -> b: correlation of a's interior pixels with b at their projections.
 
@@ -347,7 +345,6 @@ def photometric_agreement(
         gray_a, gray_b: (H, W) grey images; depth_a: (H, W) metres; mask_a, mask_b: (H, W) bool object masks.
         K: intrinsics of both images.
         motions: (4, 4) candidate motions a -> b (camera frames, metres).
-        max_pixels: at most this many of the selected pixels of a (a seeded subset, ``seed``); None = all.
 
     Returns:
         (one correlation per motion, in [-1, 1]; NaN when fewer than 10 pixels are common), pixels used.
@@ -370,9 +367,6 @@ def photometric_agreement(
     v, u = np.nonzero(sel)
     if len(v) < 10:
         return [float("nan")] * len(motions), 0
-    if max_pixels is not None and len(v) > max_pixels:  # a seeded subset, in the same (row-major) order
-        keep = np.sort(np.random.default_rng(seed).choice(len(v), size=max_pixels, replace=False))
-        v, u = v[keep], u[keep]
     X = lift_pixels(np.stack([u + ax0, v + ay0], axis=1), depth_a[v + ay0, u + ax0], K)
     A = cv2.GaussianBlur(np.asarray(gray_a[ay0:ay1, ax0:ax1], np.float32), (0, 0), sigma)
     B = cv2.GaussianBlur(np.asarray(gray_b[by0:by1, bx0:bx1], np.float32), (0, 0), sigma)

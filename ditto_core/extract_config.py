@@ -130,9 +130,6 @@ class ExtractConfig:
     # the refinement's optimum itself was 0.10-0.13 rad off (from the true motion too), the check rejects it.
     refine_validate: bool = True
     refine_validate_slack: float = 1.2
-    # The check's correlation is taken on at most this many of a's held-out pixels (a seeded subset; the door
-    # and the drawer front have 10-45k, the small objects fewer); None = all.
-    refine_validate_pixels: int | None = None
     # A step whose refinement is rejected (divergence guard or held-out check: flow and image disagree) is
     # re-estimated through the intermediate frames like a sparse one, split at most this many levels deep for
     # that reason (0 = never; each level costs two more flows); it replaces the step only when not weak. Two

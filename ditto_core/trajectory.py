@@ -303,10 +303,7 @@ def extract_trajectory(
                 return None
             if cfg.refine_validate:
                 ca, cb = check
-                (c0, c1), _ = photometric_agreement(
-                    ga, da, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample,
-                    max_pixels=cfg.refine_validate_pixels, seed=seed,
-                )  # fmt: skip
+                (c0, c1), _ = photometric_agreement(ga, da, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample)
                 if not (1.0 - c1) <= cfg.refine_validate_slack * (1.0 - c0):  # held-out pixels agree less (or NaN)
                     return None
             return ref.T_b_a
