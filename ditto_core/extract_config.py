@@ -117,9 +117,11 @@ class ExtractConfig:
     # frame a (the cabinet door, the drawer front: 15-50k; a hand joining as support is not counted) samples at
     # most refine_large_pixels of its pixels (and as many of the supporting hand's) instead of refine_options'
     # max_pixels (2000): its pixels spread over a wide surface, so fewer of them constrain the motion as well;
-    # None = never. A Gauss-Newton pass stops once an update turns less than refine_stop_rotation rad and moves
-    # less than refine_stop_translation m (was 1e-4 / 1e-5; 20x below the step target). Chosen on the rendered
-    # benchmark (docs/core.md "Speed").
+    # None = never. Never fewer than refine_min_pixels (below it every object-alone refinement counts as too
+    # small: with 500 the door's steps stayed unrefined, 0.035-0.057 rad; 750 and 1000 within target). A
+    # Gauss-Newton pass stops once an update turns less than refine_stop_rotation rad and moves less than
+    # refine_stop_translation m (was 1e-4 / 1e-5; 20x below the step target). Chosen on the rendered benchmark
+    # (docs/core.md "Speed").
     refine_large_above: int | None = 15000
     refine_large_pixels: int = 1000
     refine_stop_rotation: float = 5e-4
@@ -170,8 +172,10 @@ class ExtractConfig:
             raise InvalidConfig(f"refine_hand_gate must be > 0 or None, got {self.refine_hand_gate!r}")
         if not 0.0 <= self.refine_hand_photometric <= 1.0:
             raise InvalidConfig(f"refine_hand_photometric must be in [0, 1], got {self.refine_hand_photometric!r}")
-        if self.refine_large_above is not None and self.refine_large_above < 0 or self.refine_large_pixels < 6:
-            raise InvalidConfig("refine_large_above must be None or >= 0 and refine_large_pixels >= 6")
+        if self.refine_large_above is not None and self.refine_large_above < 0:
+            raise InvalidConfig(f"refine_large_above must be None or >= 0, got {self.refine_large_above!r}")
+        if self.refine_large_pixels < 6:
+            raise InvalidConfig(f"refine_large_pixels must be >= 6, got {self.refine_large_pixels!r}")
         if not (self.refine_stop_rotation >= 0 and self.refine_stop_translation >= 0):
             raise InvalidConfig("refine_stop_rotation and refine_stop_translation must be >= 0")
         if self.refine_hand_gate_pixels < 6:

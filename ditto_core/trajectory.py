@@ -106,11 +106,11 @@ def refine_stop(cfg: ExtractConfig) -> dict[str, float]:
 def refine_options(cfg: ExtractConfig, region_pixels: int) -> dict[str, Any]:
     """Keyword arguments of refine_motion_direct for an object region of ``region_pixels`` pixels in frame a (its
     mask; a hand joining as support is not counted):
-    the stopping thresholds, at most ``cfg.refine_large_pixels`` sampled pixels above
-    ``cfg.refine_large_above``, then ``cfg.refine_options`` (which win)."""
+    the stopping thresholds, at most ``cfg.refine_large_pixels`` sampled pixels (never fewer than
+    ``cfg.refine_min_pixels``) above ``cfg.refine_large_above``, then ``cfg.refine_options`` (which win)."""
     opts: dict[str, Any] = refine_stop(cfg)
     if cfg.refine_large_above is not None and region_pixels > cfg.refine_large_above:
-        opts["max_pixels"] = cfg.refine_large_pixels
+        opts["max_pixels"] = max(cfg.refine_large_pixels, cfg.refine_min_pixels)  # fewer: "too small"
     return {**opts, **dict(cfg.refine_options)}
 
 

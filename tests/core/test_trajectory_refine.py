@@ -193,6 +193,9 @@ def test_large_regions_sample_fewer_pixels() -> None:
     assert "max_pixels" not in refine_options(ExtractConfig(refine_large_above=None), 10**6)
     # explicit refine_options win over the size rule
     assert refine_options(ExtractConfig(refine_options={"max_pixels": 3000}), 10**6)["max_pixels"] == 3000
+    # never fewer than refine_min_pixels (every object-alone refinement would count as too small)
+    assert refine_options(ExtractConfig(refine_large_pixels=500), 10**6)["max_pixels"] == 550
+    assert refine_options(ExtractConfig(refine_large_pixels=300, refine_min_pixels=300), 10**6)["max_pixels"] == 300
     for bad in ({"refine_large_pixels": 5}, {"refine_large_above": -1}, {"refine_stop_rotation": -1.0}):
         with pytest.raises(InvalidConfig, match="refine_"):
             ExtractConfig(**bad)  # type: ignore[arg-type]
