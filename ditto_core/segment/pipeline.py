@@ -62,8 +62,8 @@ from ditto_core.segment.track import (
     static_mask,
     subsample,
     touching,
-    track_video,
 )
+from ditto_core.segment.video_pass import track_video
 
 # the option and result types live in .config/.report; they stay importable from here
 __all__ = ["SegmentConfig", "FrameReport", "SegmentationReport", "SegmentationResult", "segment_recording", "warm_up"]

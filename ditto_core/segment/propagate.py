@@ -9,12 +9,13 @@ hand, plus the depth-continuous pixels standing above the table next to them (su
 had not seen). The paper tracks with RAFT (Sec. III-A); DIS plays that role on the CPU. When the
 hand hides most of a held object, the step is fitted on the object's and the holding hand's pixels
 together (they move as one), see ``segment_recording``.
+
+The colour models (:mod:`ditto_core.segment.colors`) and the shared per-frame depth arrays
+(:mod:`ditto_core.segment.frame_arrays`) live in their own modules and are re-exported here.
 """
 
 from __future__ import annotations
 
-import threading
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -22,6 +23,8 @@ import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels, mask_bounds, project_points, valid_depth
 from ditto_core.errors import InvalidConfig
+from ditto_core.segment.colors import ColorModel, color_reclaim, color_veto
+from ditto_core.segment.frame_arrays import box_slices, depth_squared, depth_valid, freeze_depth
 
 __all__ = [
     "PropagateConfig",
@@ -319,58 +322,6 @@ def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np
     return sil_full, zbuf
 
 
-_SQUARED = threading.local()  # per thread and kind, the last few (depth, result) of frozen depth images
-
-
-def freeze_depth(depth: np.ndarray) -> np.ndarray:
-    """``depth`` as a read-only array that owns its data (a copy when it is a view): the images the segmentation
-    keeps for a frame, so :func:`depth_squared` may square each once."""
-    d = depth if depth.flags.owndata else np.array(depth)
-    d.flags.writeable = False
-    return d
-
-
-def _per_frozen(kind: str, depth: np.ndarray, compute: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-    """``compute(depth)`` as a read-only array, computed once per frozen depth image (:func:`freeze_depth`) and kind:
-    the results of the last 4 such images are kept per thread, by identity (the reference keeps the image alive;
-    frozen, its values cannot change under the cache); any other array is computed on every call."""
-    cache: list[tuple[np.ndarray, np.ndarray]] | None = None
-    if isinstance(depth, np.ndarray) and depth.flags.owndata and not depth.flags.writeable:
-        cache = _SQUARED.__dict__.setdefault(kind, [])
-        for d0, out in cache:
-            if d0 is depth:
-                return out
-    out = compute(np.asarray(depth))
-    out.flags.writeable = False
-    if cache is not None:
-        cache.insert(0, (depth, out))
-        del cache[4:]
-    return out
-
-
-def depth_squared(depth: np.ndarray) -> np.ndarray:
-    """(H, W) depth**2 with 0 where the depth is not finite: the depth-dependent tolerances' term.
-
-    The same values as ``np.nan_to_num(depth) ** 2`` wherever the depth is valid (finite, > 0; every caller
-    masks the rest), at a fraction of its cost (no +-inf replacement pass). Read-only; once per frozen depth
-    image (:func:`freeze_depth`), so the dozen tests of a frame square it once.
-    """
-    return _per_frozen("squared", depth, lambda d: np.square(np.where(np.isfinite(d), d, 0)))
-
-
-def depth_valid(depth: np.ndarray) -> np.ndarray:
-    """(H, W) bool :func:`~ditto_core.camera.valid_depth` (finite and > 0), read-only; once per frozen depth image
-    (:func:`freeze_depth`), so a frame's tests share it."""
-    return _per_frozen("valid", depth, valid_depth)
-
-
-def box_slices(mask: np.ndarray) -> tuple[slice, slice] | None:
-    """The (rows, columns) slices of the tight box of an (H, W) bool mask's pixels, None when it is empty: the
-    per-pixel tests of a mask's pixels run on its box only (the same pixels, a fraction of the image)."""
-    b = mask_bounds(mask)
-    return None if b is None else (slice(b[1], b[3]), slice(b[0], b[2]))
-
-
 def visible_mask(
     silhouette: np.ndarray, zbuf: np.ndarray, depth: np.ndarray, exclude: np.ndarray | None, cfg: PropagateConfig
 ) -> np.ndarray:
@@ -459,96 +410,4 @@ def fill_pinholes(mask: np.ndarray, max_area: int) -> np.ndarray:
     small[0] = False  # label 0: the mask's own pixels
     out = mask.copy()
     out[y0:y1, x0:x1] |= small[lab]
-    return out
-
-
-class ColorModel:
-    """A smoothed 16x16x16 RGB histogram: ``likelihood(rgb)`` per pixel, for hand-vs-object decisions.
-
-    Depth cannot separate fingers from the object surface they touch; their colours usually can.
-    """
-
-    BINS = 16
-
-    def __init__(self) -> None:
-        self.counts = np.zeros(self.BINS**3, dtype=np.float64)
-        self._cache: np.ndarray | None = None  # the normalised table of the current counts
-
-    @staticmethod
-    def index(rgb: np.ndarray) -> np.ndarray:
-        q = (np.asarray(rgb, dtype=np.uint16) >> 4).astype(np.int64)
-        return (q[..., 0] << 8) | (q[..., 1] << 4) | q[..., 2]
-
-    def add(self, rgb: np.ndarray, mask: np.ndarray, weight: float = 1.0) -> None:
-        """Accumulate the colours of ``rgb[mask]``."""
-        if mask.any():
-            self.counts += weight * np.bincount(self.index(rgb[mask]), minlength=self.BINS**3)
-            self._cache = None
-
-    @property
-    def total(self) -> float:
-        return float(self.counts.sum())
-
-    def likelihood(self, idx: np.ndarray) -> np.ndarray:
-        """Probability of each colour bin index (Laplace-smoothed, blurred over neighbouring bins)."""
-        return self._table()[idx]
-
-    def _table(self) -> np.ndarray:
-        if self._cache is None:
-            self._cache = self._compute_table()
-        return self._cache
-
-    def _compute_table(self) -> np.ndarray:
-        c = self.counts.reshape(self.BINS, self.BINS, self.BINS)
-        blurred = c.copy()
-        for ax in range(3):  # a 1-2-1 blur along each colour axis (lighting changes shift bins)
-            blurred = 0.5 * blurred + 0.25 * (np.roll(blurred, 1, ax) + np.roll(blurred, -1, ax))
-        p = blurred.ravel() + 0.5
-        return p / p.sum()
-
-
-def color_veto(rgb: np.ndarray, mask: np.ndarray, own: ColorModel, other: ColorModel, ratio: float = 2.0) -> np.ndarray:
-    """(H, W) bool pixels of ``mask`` whose colour is ``ratio`` times likelier under ``other`` than ``own``."""
-    out = np.zeros(mask.shape, dtype=bool)
-    sl = box_slices(mask) if other.total >= 50 and own.total >= 50 else None
-    if sl is None:
-        return out
-    m = mask[sl]  # the mask's box: the same pixels, in the same (row-major) order
-    idx = ColorModel.index(rgb[sl][m])
-    out[sl][m] = other.likelihood(idx) > ratio * own.likelihood(idx)
-    return out
-
-
-def color_reclaim(
-    rgb: np.ndarray,
-    candidates: np.ndarray,
-    own: ColorModel,
-    other: ColorModel,
-    *,
-    ratio: float = 4.0,
-    min_area: int = 20,
-) -> np.ndarray:
-    """(H, W) bool pixels of ``candidates`` that are clearly ``own``-coloured, in blobs of ``min_area`` px or more.
-
-    The object pixels a (dilated) hand mask swallowed: a yellow ball showing between the fingers, the
-    part of a mug outside the fist. A pixel counts when its colour is ``ratio`` times likelier under
-    ``own`` (the object's frame-0 colours) than under ``other`` (the hand's); a 3x3 opening and the
-    minimal blob size drop isolated pixels of a hand-coloured object. Empty when either model is still
-    nearly empty (< 50 samples).
-    """
-    out = np.zeros(candidates.shape, dtype=bool)
-    if other.total < 50 or own.total < 50:
-        return out
-    x, y, w, h = cv2.boundingRect(candidates.astype(np.uint8))  # work on the candidates' bounding box only
-    if w == 0 or h == 0:
-        return out
-    sl = (slice(max(y - 1, 0), y + h + 1), slice(max(x - 1, 0), x + w + 1))
-    m = color_veto(rgb[sl], candidates[sl], other, own, ratio)
-    if not m.any():
-        return out
-    m = cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
-    keep = np.zeros(n, dtype=bool)
-    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_area
-    out[sl] = keep[lab]
     return out

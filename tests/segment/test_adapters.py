@@ -45,7 +45,16 @@ def test_hands23_without_weights_or_config(monkeypatch, tmp_path) -> None:
 
 @pytest.mark.parametrize(
     "name",
-    ["ditto_core.segment", "ditto_core.segment.propagate", "ditto_core.segment.tabletop", "ditto_core.segment.sources"],
+    [
+        "ditto_core.segment",
+        "ditto_core.segment.propagate",
+        "ditto_core.segment.colors",
+        "ditto_core.segment.frame_arrays",
+        "ditto_core.segment.track",
+        "ditto_core.segment.video_pass",
+        "ditto_core.segment.tabletop",
+        "ditto_core.segment.sources",
+    ],
 )
 def test_exported_names_resolve(name: str) -> None:
     mod = importlib.import_module(name)
