@@ -23,9 +23,10 @@ from ditto_core.direct_alignment import motion_change, photometric_agreement, re
 from ditto_core.documents import IntrinsicsDoc, StepMetrics, TrajDocument, as_nested
 from ditto_core.errors import InvalidRecording, TrackingFailed
 from ditto_core.extract_config import ExtractConfig
+from ditto_core.extract_refine import core_pixels, gray_image, hand_slip, refine_options, refine_stop
 from ditto_core.frames import FrameLoader
 from ditto_core.recording import MaskKind, Recording
-from ditto_core.rigid import refine_icp, rotation_angle
+from ditto_core.rigid import refine_icp
 from ditto_core.sampling import sample_frames, sample_frames_with_masks, tracking_mask
 from ditto_core.tracking import depth_at, estimate_motion, fill_outside, lift_correspondences
 
@@ -41,6 +42,8 @@ __all__ = [
     "extract_trajectory",
     "extraction_method",
     "refine_options",
+    "refine_stop",
+    "hand_slip",
 ]
 
 Progress = Callable[[float, str], None]
@@ -81,56 +84,6 @@ def extraction_method(cfg: ExtractConfig) -> CorrespondenceMethod:
     if parse_spec(cfg.method)[0] == "dis":
         opts.setdefault("coarse_above", cfg.flow_coarse_above)
     return get_method(cfg.method, **opts)
-
-
-def _core_pixels(mask: np.ndarray, erode: int = 2) -> int:
-    """Pixels of ``mask`` left after an erosion by ``erode`` px (what the direct refinement can use)."""
-    import cv2
-
-    k = np.ones((2 * erode + 1, 2 * erode + 1), np.uint8)
-    return int(np.count_nonzero(cv2.erode(mask.astype(np.uint8), k)))
-
-
-def _gray(rgb: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 grey of an (H, W, 3) RGB image."""
-    import cv2
-
-    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
-
-
-def refine_stop(cfg: ExtractConfig) -> dict[str, float]:
-    """The direct refinement's stopping thresholds of ``cfg`` (keyword arguments of refine_motion_direct)."""
-    return {"stop_rotation": cfg.refine_stop_rotation, "stop_translation": cfg.refine_stop_translation}
-
-
-def refine_options(cfg: ExtractConfig, region_pixels: int) -> dict[str, Any]:
-    """Keyword arguments of refine_motion_direct for an object region of ``region_pixels`` pixels in frame a (its
-    mask; a hand joining as support is not counted):
-    the stopping thresholds, at most ``cfg.refine_large_pixels`` sampled pixels (never fewer than
-    ``cfg.refine_min_pixels``) above ``cfg.refine_large_above``, then ``cfg.refine_options`` (which win)."""
-    opts: dict[str, Any] = refine_stop(cfg)
-    if cfg.refine_large_above is not None and region_pixels > cfg.refine_large_above:
-        opts["max_pixels"] = max(cfg.refine_large_pixels, cfg.refine_min_pixels)  # fewer: "too small"
-    return {**opts, **dict(cfg.refine_options)}
-
-
-def hand_slip(
-    gray_a: np.ndarray, depth_a: np.ndarray, hand_a: np.ndarray, gray_b: np.ndarray, depth_b: np.ndarray,
-    hand_b: np.ndarray, K: Intrinsics, T_b_a: np.ndarray, seed: int, cfg: ExtractConfig,
-) -> float:  # fmt: skip
-    """How far (rad) the hand's own motion a -> b is from ``T_b_a`` (the object's, camera frames): the hand's
-    pixels alone refined directly from ``T_b_a`` (:func:`refine_motion_direct`, at most
-    ``cfg.refine_hand_gate_pixels`` pixels) and the rotation between the two; inf when the
-    hand shows fewer than ``cfg.refine_min_pixels // 2`` usable pixels (nothing to tell).
-
-    Args:
-        gray_a, gray_b: (H, W) grey images; depth_a, depth_b: (H, W) metres; hand_a, hand_b: (H, W) bool hand
-            masks; K: the camera; T_b_a: (4, 4) the object's motion a -> b; seed: the pixel subset's seed."""
-    opts = {**refine_stop(cfg), **dict(cfg.refine_options), "max_pixels": cfg.refine_hand_gate_pixels}
-    ref = refine_motion_direct(gray_a, depth_a, hand_a, gray_b, depth_b, hand_b, K, T_b_a, seed=seed, **opts)
-    if ref.used < cfg.refine_min_pixels // 2:
-        return float("inf")
-    return rotation_angle(ref.T_b_a[:3, :3] @ np.asarray(T_b_a)[:3, :3].T)
 
 
 def extract_trajectory(
@@ -285,7 +238,7 @@ def extract_trajectory(
         if len(pts) == 0:
             return M
         hand = cfg.refine_with_hand and can_add_hand(fa, fb)
-        ga, gb = _gray(ra), _gray(rb)
+        ga, gb = gray_image(ra), gray_image(rb)
 
         def attempt(
             ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
@@ -330,18 +283,18 @@ def extract_trajectory(
         if tracked_with_hand and cfg.refine_hand_photometric != 1.0 and can_add_hand(fa, fb):
             # the hand's pixels become the full-weight support of the object's (photometric: refine_hand_photometric)
             ha, hb = hand_masks()
-            if _core_pixels(ma) < cfg.refine_min_pixels:
+            if core_pixels(ma) < cfg.refine_min_pixels:
                 return M
             ma, mb, support = hand_region(ma & ~ha, mb & ~hb)
             hand = False
-        elif _core_pixels(ma) < cfg.refine_min_pixels:
+        elif core_pixels(ma) < cfg.refine_min_pixels:
             if not hand:
                 return M
             # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
             ha, hb = hand_masks()
             check = (ma | ha, mb | hb)
             hand = False
-            if _core_pixels(check[0]) < cfg.refine_min_pixels:
+            if core_pixels(check[0]) < cfg.refine_min_pixels:
                 return M
             ma, mb, support = hand_region(ma, mb)
         elif hand and cfg.refine_hand_support > 0:

@@ -46,6 +46,7 @@ __all__ = ["EXTRACTION_MODULES", "STAGES", "Variant", "DemoTiming", "parse_demos
 EXTRACTION_MODULES = (
     "ditto_core.trajectory",
     "ditto_core.extract_config",
+    "ditto_core.extract_refine",
     "ditto_core.tracking",
     "ditto_core.direct_alignment",
     "ditto_core.sampling",
