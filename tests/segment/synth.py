@@ -171,3 +171,17 @@ def demo(
         "T_c_o": [T_c_w @ P for P in poses],
     }
     return rec, truth
+
+
+def carry_profile(n: int = 40, grasp: int = 10, release: int = 28) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frame timing cues of a carry: hand-object distance d (m), object displacement x (m, a smooth
+    minimum-jerk move between grasp + 1 and release - 4) and the hand's relative motion rel (px; NaN before the
+    hand is seen)."""
+    d = np.full(n, 0.005)
+    d[:grasp] = np.linspace(0.3, 0.01, grasp)
+    s = np.clip((np.arange(n) - grasp - 1) / (release - 4 - grasp - 1), 0, 1)
+    x = 0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    rel = np.full(n, 0.2)
+    rel[4 : grasp + 1] = 8.0
+    rel[:4] = np.nan
+    return d, x, rel

@@ -10,6 +10,8 @@ from ditto_core.segment.pipeline import largest_blob
 from ditto_core.segment.propagate import PropagateConfig, track_step
 from ditto_core.segment.timing import estimate_time_steps
 
+from .synth import carry_profile
+
 K = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 
 
@@ -46,20 +48,9 @@ def test_a_step_without_a_majority_consensus_is_no_step() -> None:
     assert step.ok and np.isclose(step.T[0, 3], 3 * 0.7 / 200, atol=1e-3) and abs(step.T[1, 3]) < 1e-3
 
 
-def _carry(n: int = 40, grasp: int = 10, release: int = 28) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    d = np.full(n, 0.005)
-    d[:grasp] = np.linspace(0.3, 0.01, grasp)
-    s = np.clip((np.arange(n) - grasp - 1) / (release - 4 - grasp - 1), 0, 1)
-    x = 0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    rel = np.full(n, 0.2)
-    rel[4 : grasp + 1] = 8.0
-    rel[:4] = np.nan
-    return d, x, rel
-
-
 def test_release_of_a_cube_dropped_after_one_frame_of_hand_flow() -> None:
     release = 28
-    d, x, rel = _carry(release=release)
+    d, x, rel = carry_profile(release=release)
     # the hand opens (one frame of relative flow), then the cube falls into the box: the hand's flow next to
     # a falling object is whatever the fall makes of it (here small), but the resting object moved by itself
     x[release + 2 : release + 4] += np.cumsum([0.02, 0.02])

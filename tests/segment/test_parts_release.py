@@ -12,6 +12,8 @@ from ditto_core.segment.propagate import PropagateConfig, render_points, split_s
 from ditto_core.segment.timing import estimate_time_steps
 from ditto_core.segment.track import Track, drop_hand_steps, hidden_mask
 
+from .synth import carry_profile
+
 K = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 
 
@@ -140,13 +142,7 @@ def test_refine_motion_removes_the_tracking_lag() -> None:
 
 def test_release_of_a_dropped_object_and_of_one_hidden_in_the_hand() -> None:
     n, grasp, release = 40, 10, 28
-    d = np.full(n, 0.005)
-    d[:grasp] = np.linspace(0.3, 0.01, grasp)
-    s = np.clip((np.arange(n) - grasp - 1) / (release - 4 - grasp - 1), 0, 1)
-    x = 0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    rel = np.full(n, 0.2)
-    rel[4 : grasp + 1] = 8.0
-    rel[:4] = np.nan
+    d, x, rel = carry_profile(n, grasp, release)
     # a ball dropped into a cup: the hand opens at the release and the ball falls (fast) for 3 frames
     xd = x.copy()
     xd[release + 1 : release + 4] += np.cumsum([0.01, 0.02, 0.03])
