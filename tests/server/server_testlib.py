@@ -13,9 +13,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 from fastapi.testclient import TestClient
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from server.services.jobs import create_job
-from storage.models import JobKind
+from storage.models import Frame, JobKind, LiveScene, Trajectory, WarpResult
 
 W, H, N = 32, 24, 4
 K = {"fx": 30.0, "fy": 30.0, "cx": 15.5, "cy": 11.5}
@@ -156,3 +158,21 @@ def wait(client: TestClient, job_id: int, until: set[str] = TERMINAL, timeout: f
             return job
         time.sleep(poll)
     raise AssertionError(f"job {job_id} did not reach {until}: {job}")
+
+
+def add_warp(s: Session, demo_id: int) -> WarpResult:
+    """A warp row (empty documents) of a trajectory of demo ``demo_id`` onto a simulated live scene that reuses the
+    demo's first frame's blobs, added to ``s`` and flushed (its ``id`` and ``live_id`` are set)."""
+    fr = s.scalars(select(Frame).where(Frame.demo_id == demo_id)).first()
+    assert fr is not None
+    traj = Trajectory(demo_id=demo_id, method="dis", document={})
+    live = LiveScene(
+        name="sim", source="simulated", task="coke_tray", seed=1, num_frames=1, rgb_sha=fr.rgb_sha,
+        depth_sha=fr.depth_sha, thumb_sha=fr.thumb_sha, width=W, height=H, **K,
+    )  # fmt: skip
+    s.add_all([traj, live])
+    s.flush()
+    warp = WarpResult(trajectory_id=traj.id, live_id=live.id, method="xfeat", document={})
+    s.add(warp)
+    s.flush()
+    return warp

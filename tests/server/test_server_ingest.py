@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from server_testlib import H, W, frames
+from server_testlib import H, W, add_warp, frames
 from sqlalchemy import func, select
 
 from ditto_core.camera import Intrinsics
@@ -110,23 +110,11 @@ def test_a_run_whose_row_cannot_be_written_leaves_no_video_blob(
     import ditto_core.sim
     import ditto_core.sim.run
     from server.services import tasks
-    from storage.models import Run, Trajectory, WarpResult
+    from storage.models import Run
 
     ctx = context_for(settings)
     with ctx.db.write() as s:
-        fr = s.scalars(select(Frame).where(Frame.demo_id == demo["id"])).first()
-        assert fr is not None
-        traj = Trajectory(demo_id=demo["id"], method="dis", document={})
-        live = LiveScene(
-            name="sim", source="simulated", task="coke_tray", seed=1, num_frames=1, rgb_sha=fr.rgb_sha,
-            depth_sha=fr.depth_sha, thumb_sha=fr.thumb_sha, width=W, height=H, fx=30.0, fy=30.0, cx=15.5, cy=11.5,
-        )  # fmt: skip
-        s.add_all([traj, live])
-        s.flush()
-        warp = WarpResult(trajectory_id=traj.id, live_id=live.id, method="xfeat", document={})
-        s.add(warp)
-        s.flush()
-        warp_id = warp.id
+        warp_id = add_warp(s, demo["id"]).id
     before = set(ctx.blobs.iter_shas())
 
     def fake_run(warped: object, scene: object, *, out_dir: Path, **_: object) -> dict:

@@ -8,8 +8,7 @@ import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from server_testlib import Episodes, H, W, mask_png, upload
-from sqlalchemy import select
+from server_testlib import Episodes, H, W, add_warp, mask_png, upload
 
 from server.main import create_app
 from server.settings import Settings
@@ -127,26 +126,15 @@ def test_deleting_a_demo_or_live_scene_removes_its_runs_videos(
     client: TestClient, settings: Settings, demo: dict, delete: str
 ) -> None:
     """Runs go with their warp (database cascade) when the demo or the live scene goes: their MP4s too."""
-    from storage.models import Frame, LiveScene, Run, Trajectory, WarpResult
+    from storage.models import Run
 
     state = client.app.state.ditto  # type: ignore[attr-defined]
     blobs = BlobStore(settings.blob_dir)
     video, _ = blobs.put_bytes(b"the video of the one run")
     with state.db.write() as s:
-        fr = s.scalars(select(Frame).where(Frame.demo_id == demo["id"])).first()
-        assert fr is not None
-        traj = Trajectory(demo_id=demo["id"], method="dis", document={})
-        live = LiveScene(
-            name="sim", source="simulated", task="coke_tray", seed=1, num_frames=1, rgb_sha=fr.rgb_sha,
-            depth_sha=fr.depth_sha, thumb_sha=fr.thumb_sha, width=32, height=24, fx=30.0, fy=30.0, cx=15.5, cy=11.5,
-        )  # fmt: skip
-        s.add_all([traj, live])
-        s.flush()
-        warp = WarpResult(trajectory_id=traj.id, live_id=live.id, method="xfeat", document={})
-        s.add(warp)
-        s.flush()
+        warp = add_warp(s, demo["id"])
         s.add(Run(warp_id=warp.id, success=True, document={}, video_sha=video))
-        live_id = live.id
+        live_id = warp.live_id
     path = f"/api/v1/demos/{demo['id']}" if delete == "demo" else f"/api/v1/live/{live_id}"
     assert client.delete(path).status_code == 204
     assert client.get("/api/v1/runs").json() == []
