@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from ditto_core.camera import Intrinsics, lift_pixels, project_points, valid_depth
 from ditto_core.recording import Recording
 from ditto_core.segment.config import PartConfig, SegmentConfig
-from ditto_core.segment.propagate import depth_squared
+from ditto_core.segment.frame_arrays import depth_squared
 from ditto_core.segment.track import Track, make_track, subsample
 
 __all__ = [
@@ -270,7 +270,7 @@ def fill_by_color(
     model (a carcass rail the pulled drawer hid in every test frame has the carcass's colour, not the
     front's). The others stay unassigned. ``ratio`` <= 0: nothing is assigned.
     """
-    from ditto_core.segment.propagate import ColorModel
+    from ditto_core.segment.colors import ColorModel
 
     rest = region & ~a & ~b
     if ratio <= 0 or not rest.any() or not a.any() or not b.any():

@@ -20,7 +20,8 @@ import cv2
 import numpy as np
 
 from ditto_core.camera import mask_bounds
-from ditto_core.segment.propagate import ColorModel, color_veto, depth_valid
+from ditto_core.segment.colors import ColorModel, color_veto
+from ditto_core.segment.frame_arrays import depth_valid
 
 __all__ = ["hand_band", "fill_dropouts"]
 

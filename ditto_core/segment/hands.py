@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from ditto_core.camera import mask_bounds, valid_depth
-from ditto_core.segment.propagate import depth_squared, depth_valid
+from ditto_core.segment.frame_arrays import depth_squared, depth_valid
 
 __all__ = [
     "HandSource",

@@ -17,7 +17,8 @@ from scipy.spatial import cKDTree
 from ditto_core.camera import Intrinsics, lift_depth
 from ditto_core.recording import Recording
 from ditto_core.segment.config import SegmentConfig
-from ditto_core.segment.propagate import depth_squared, render_points
+from ditto_core.segment.frame_arrays import depth_squared
+from ditto_core.segment.propagate import render_points
 from ditto_core.segment.tabletop import Plane, plane_heights, segment_tabletop
 from ditto_core.segment.track import Track, make_track, object_mask
 
