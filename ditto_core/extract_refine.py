@@ -1,21 +1,23 @@
 """How trajectory extraction drives the direct refinement (:func:`~ditto_core.direct_alignment.refine_motion_direct`):
-its keyword arguments for an object region of a given size, the usable pixels of a region, and the hand-slip gate
-(whether the hand's own motion agrees with the object's, before the hand may support it). Used by
-:func:`ditto_core.trajectory.extract_trajectory`; re-exported there.
+its keyword arguments for an object region of a given size, the usable pixels of a region, the hand-slip gate
+(whether the hand's own motion agrees with the object's, before the hand may support it), and
+:func:`refine_step`, the refinement of one step's flow estimate with its acceptance tests. Used by
+:mod:`ditto_core.extract_steps`; the helpers are re-exported by :mod:`ditto_core.trajectory`.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 
-from ditto_core.camera import Intrinsics
-from ditto_core.direct_alignment import refine_motion_direct
+from ditto_core.camera import Intrinsics, lift_depth
+from ditto_core.direct_alignment import motion_change, photometric_agreement, refine_motion_direct
 from ditto_core.extract_config import ExtractConfig
 from ditto_core.rigid import rotation_angle
 
-__all__ = ["core_pixels", "gray_image", "refine_stop", "refine_options", "hand_slip"]
+__all__ = ["core_pixels", "gray_image", "refine_stop", "refine_options", "hand_slip", "refine_step"]
 
 
 def core_pixels(mask: np.ndarray, erode: int = 2) -> int:
@@ -66,3 +68,103 @@ def hand_slip(
     if ref.used < cfg.refine_min_pixels // 2:
         return float("inf")
     return rotation_angle(ref.T_b_a[:3, :3] @ np.asarray(T_b_a)[:3, :3].T)
+
+
+def refine_step(
+    cfg: ExtractConfig, K: Intrinsics, T_b_a: np.ndarray, rgb_a: np.ndarray, depth_a: np.ndarray, mask_a: np.ndarray,
+    rgb_b: np.ndarray, depth_b: np.ndarray, mask_b: np.ndarray, seed: int, *,
+    hands: tuple[np.ndarray, np.ndarray] | None, tracked_with_hand: bool, timings: dict[str, float],
+) -> np.ndarray | None:  # fmt: skip
+    """The direct refinement of one step's motion ``T_b_a`` (4, 4), camera frame, a -> b: the refined motion,
+    ``T_b_a`` itself when the region is too small to refine, None when every refinement was rejected (the step is
+    disputed: flow and images disagree). A rejected refinement of the object alone is retried with the hand.
+
+    Args:
+        rgb_a, rgb_b: (H, W, 3) uint8; depth_a, depth_b: (H, W) metres; mask_a, mask_b: (H, W) bool, the tracked
+            region (the object, or the object and the hand when the step was tracked with it).
+        hands: the (H, W) bool hand masks of both frames when both show one (and ``cfg.min_object_pixels`` > 0),
+            else None.
+        tracked_with_hand: the step was tracked on object and hand (asked for, or the object nearly hidden).
+        timings: ``"refine"`` and ``"hand_gate"`` get the seconds spent here.
+    """
+    M = T_b_a
+    ma, mb = mask_a, mask_b
+    pts, _ = lift_depth(depth_a, K, ma)
+    if len(pts) == 0:
+        return M
+    hand = cfg.refine_with_hand and hands is not None
+    ga, gb = gray_image(rgb_a), gray_image(rgb_b)
+
+    def attempt(
+        ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
+        check: tuple[np.ndarray, np.ndarray],
+    ) -> np.ndarray | None:  # fmt: skip
+        """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
+        t = time.perf_counter()
+        opts = refine_options(cfg, int(np.count_nonzero(ma)))  # ma: the object's own mask (any hand: support)
+        ref = refine_motion_direct(ga, depth_a, ma, gb, depth_b, mb, K, M, seed=seed, **(support or {}), **opts)
+        timings["refine"] += time.perf_counter() - t
+        if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
+            return M
+        dr, dt = motion_change(ref.T_b_a, M, pts.mean(axis=0))
+        if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
+            return None
+        if cfg.refine_validate:
+            ca, cb = check
+            (c0, c1), _ = photometric_agreement(ga, depth_a, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample)
+            if not (1.0 - c1) <= cfg.refine_validate_slack * (1.0 - c0):  # held-out pixels agree less (or NaN)
+                return None
+        return ref.T_b_a
+
+    def hand_masks() -> tuple[np.ndarray, np.ndarray]:
+        assert hands is not None
+        return hands
+
+    def hand_region(ma: np.ndarray, mb: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """The object (masks in a and b) with the hand holding it at full weight: the hand's pixels join the
+        point-to-plane term like the object's and the photometric term at ``cfg.refine_hand_photometric``
+        (1: simply the object and hand masks' union)."""
+        ha, hb = hand_masks()
+        if cfg.refine_hand_photometric == 1.0:
+            return ma | ha, mb | hb, {}
+        sup = {"support_a": ha, "support_b": hb, "support_weight": 1.0}
+        return ma, mb, {**sup, "support_photometric": cfg.refine_hand_photometric}
+
+    check = (ma, mb)
+    support: dict[str, Any] | None = None
+    if tracked_with_hand and cfg.refine_hand_photometric != 1.0 and hands is not None:
+        # the hand's pixels become the full-weight support of the object's (photometric: refine_hand_photometric)
+        ha, hb = hand_masks()
+        if core_pixels(ma) < cfg.refine_min_pixels:
+            return M
+        ma, mb, support = hand_region(ma & ~ha, mb & ~hb)
+        hand = False
+    elif core_pixels(ma) < cfg.refine_min_pixels:
+        if not hand:
+            return M
+        # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
+        ha, hb = hand_masks()
+        check = (ma | ha, mb | hb)
+        hand = False
+        if core_pixels(check[0]) < cfg.refine_min_pixels:
+            return M
+        ma, mb, support = hand_region(ma, mb)
+    elif hand and cfg.refine_hand_support > 0:
+        # the hand holding the object joins with a small weight: it decides what the object's own pixels leave
+        # unobserved (a plain ring's or a streaked roll's turn about its axis), hardly anything else
+        ha, hb = hand_masks()
+        support = {"support_a": ha, "support_b": hb, "support_weight": cfg.refine_hand_support}
+    out = attempt(ma, mb, support, check=check)
+    if support and hand and out is not None and out is not M and cfg.refine_hand_gate is not None:
+        # the support assumes a rigid grasp: keep it only where the hand's own motion agrees with the result
+        ha, hb = hand_masks()
+        t = time.perf_counter()
+        slip = hand_slip(ga, depth_a, ha, gb, depth_b, hb, K, out, seed, cfg)
+        timings["hand_gate"] += time.perf_counter() - t
+        if not slip <= cfg.refine_hand_gate:  # the hand moved otherwise (or showed too little to tell)
+            out = attempt(ma, mb, check=(ma, mb))
+            hand = False  # nor is it a rigid extension of the object for the fallback below
+    if out is None and hand and cfg.refine_hand_fallback:
+        # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
+        out = attempt(*hand_region(ma, mb), check=(ma, mb))
+    return out

@@ -47,6 +47,8 @@ EXTRACTION_MODULES = (
     "ditto_core.trajectory",
     "ditto_core.extract_config",
     "ditto_core.extract_refine",
+    "ditto_core.extract_steps",
+    "ditto_core.extract_origin",
     "ditto_core.tracking",
     "ditto_core.direct_alignment",
     "ditto_core.sampling",

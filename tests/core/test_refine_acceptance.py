@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import ditto_core.extract_refine as extract_refine
 import ditto_core.trajectory as trajectory
 from ditto_core.camera import Intrinsics, lift_depth
 from ditto_core.direct_alignment import DirectRefinement, motion_change, photometric_agreement, refine_motion_direct
@@ -147,7 +148,7 @@ def test_a_refinement_the_held_out_pixels_disagree_with_is_rejected(monkeypatch:
         return DirectRefinement(D @ T_b_a, int(mask_a.sum()), int(mask_a.sum()), 1, 1.0, 0.0)
 
     flow = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, refine=False))
-    monkeypatch.setattr(trajectory, "refine_motion_direct", wrong)
+    monkeypatch.setattr(extract_refine, "refine_motion_direct", wrong)
     checked = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=5, retrack_disputed=0))
     assert calls
     e_flow, e_checked = _errors(seq, flow), _errors(seq, checked)
@@ -175,7 +176,7 @@ def test_a_disputed_step_is_re_tracked_two_levels_deep(monkeypatch: pytest.Monke
         D[:3, 3] = c - D[:3, :3] @ c
         return DirectRefinement(D @ T_b_a, int(mask_a.sum()), int(mask_a.sum()), 1, 1.0, 0.0)
 
-    monkeypatch.setattr(trajectory, "refine_motion_direct", diverged)
+    monkeypatch.setattr(extract_refine, "refine_motion_direct", diverged)
     deep = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=2))
     shallow = trajectory.extract_trajectory(rec, trajectory.ExtractConfig(frames=2, retrack_disputed=1))
     assert deep.frames == [2, 6] and shallow.frames == [2, 6]
@@ -222,13 +223,13 @@ def test_extraction_passes_the_hand_as_support(monkeypatch: pytest.MonkeyPatch) 
     ``refine_hand_support``); 0 turns it off."""
     seq = small_sequence(seed=3)
     seen: list[float | None] = []
-    original = trajectory.refine_motion_direct
+    original = extract_refine.refine_motion_direct
 
     def spy(*args, **kw):  # type: ignore[no-untyped-def]
         seen.append(kw.get("support_weight") if kw.get("support_a") is not None else None)
         return original(*args, **kw)
 
-    monkeypatch.setattr(trajectory, "refine_motion_direct", spy)
+    monkeypatch.setattr(extract_refine, "refine_motion_direct", spy)
     rec = seq.recording
     if not all(rec.mask(MaskKind.HAND, f) is not None for f in range(2, 7)):
         pytest.skip("the synthetic sequence has no hand masks")
@@ -270,13 +271,13 @@ def test_a_sliding_hand_is_not_used_as_support(monkeypatch: pytest.MonkeyPatch) 
     supported result) drops it on every step and the chain is back to the object alone's (~0.002 rad). A rigid
     grasp passes the gate on every step and keeps the support's result."""
     slips: list[float] = []
-    original = trajectory.hand_slip
+    original = extract_refine.hand_slip
 
     def spy(*args, **kw):  # type: ignore[no-untyped-def]
         slips.append(original(*args, **kw))
         return slips[-1]
 
-    monkeypatch.setattr(trajectory, "hand_slip", spy)
+    monkeypatch.setattr(extract_refine, "hand_slip", spy)
     gate = trajectory.ExtractConfig().refine_hand_gate
     assert gate is not None
     sliding = _held_sequence(0.045)
@@ -335,14 +336,14 @@ def test_a_too_small_object_is_refined_with_the_hand_in_the_geometric_term(monke
     seq = small_sequence(seed=3)
     rec = seq.recording
     calls: list[tuple[float | None, float | None, int]] = []
-    original = trajectory.refine_motion_direct
+    original = extract_refine.refine_motion_direct
 
     def spy(*args, **kw):  # type: ignore[no-untyped-def]
         sup = kw.get("support_a") is not None
         calls.append((kw.get("support_weight") if sup else None, kw.get("support_photometric"), int(args[2].sum())))
         return original(*args, **kw)
 
-    monkeypatch.setattr(trajectory, "refine_motion_direct", spy)
+    monkeypatch.setattr(extract_refine, "refine_motion_direct", spy)
     if not all(rec.mask(MaskKind.HAND, f) is not None for f in range(2, 7)):
         pytest.skip("the synthetic sequence has no hand masks")
     objects = {int(rec.mask(MaskKind.OBJECT, f).sum()) for f in range(2, 7)}  # type: ignore[union-attr]
