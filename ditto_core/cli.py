@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "ditto_core.bench.cli",  # bench make|eval|sim|speed
     "ditto_core.sim.cli",  # sim run
     "server.cli",  # serve, worker
+    "server.cli_storage",  # storage gc
 )
 
 

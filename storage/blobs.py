@@ -3,7 +3,9 @@
 A blob is named by the sha256 hex digest of its bytes and lives at ``<root>/<ab>/<cd>/<digest>``.
 Writes go to a temporary file in ``<root>/.tmp`` first and are moved into place with an atomic
 ``os.replace``, so a reader never sees a partial blob and a crash leaves at most a temp file (swept
-by :meth:`BlobStore.sweep_tmp`). Identical content is stored once.
+by :meth:`BlobStore.sweep_tmp`). Identical content is stored once; storing content that already exists
+touches the blob (its mtime becomes the time of that write), so a blob's age is the time since it was
+last written, the age guard of :func:`storage.gc.sweep_orphans`.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ from __future__ import annotations
 import hashlib
 import os
 import re
+import stat
 import tempfile
+import threading
 import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -52,13 +56,31 @@ class BlobStore:
         return self.path(sha).is_file()
 
     # -- writing --------------------------------------------------------------------------------
+    def _touch(self, sha: str) -> bool:
+        """Whether blob ``sha`` exists; if so its mtime becomes now (it was just written again: an orphan sweep
+        must treat it as fresh). One ``utime`` call: atomic against the sweep's rename."""
+        p = self.path(sha)
+        try:
+            os.utime(p)
+        except FileNotFoundError:
+            return False
+        except OSError:  # e.g. a read-only store: exists, not touched
+            return p.is_file()
+        return p.is_file()
+
     def _commit(self, tmp: Path, sha: str) -> tuple[str, bool]:
-        dest = self.path(sha)
-        if dest.is_file():
+        if self._touch(sha):
             tmp.unlink(missing_ok=True)
             return sha, False
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(tmp, dest)
+        dest = self.path(sha)
+        for attempt in range(3):  # a concurrent delete may remove the emptied fan-out directory in between
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.replace(tmp, dest)
+                break
+            except FileNotFoundError:
+                if attempt == 2 or not tmp.exists():
+                    raise
         return sha, True
 
     def _write_tmp(self, chunks: Iterable[bytes]) -> Path:
@@ -80,7 +102,7 @@ class BlobStore:
     def put_bytes(self, data: bytes) -> tuple[str, bool]:
         """Store ``data``; returns ``(sha, created)`` (``created`` is False when it already existed)."""
         sha = hashlib.sha256(data).hexdigest()
-        if self.path(sha).is_file():
+        if self._touch(sha):
             return sha, False
         return self._commit(self._write_tmp((data,)), sha)
 
@@ -131,18 +153,72 @@ class BlobStore:
             p.unlink()
         except FileNotFoundError:
             return False
+        self._prune(p)
+        return True
+
+    @staticmethod
+    def _prune(p: Path) -> None:
         for d in (p.parent, p.parent.parent):
             try:
                 d.rmdir()
             except OSError:
                 break
-        return True
+
+    def delete_if_stale(self, sha: str, older_than_s: float) -> int | None:
+        """Remove blob ``sha`` if it was last written more than ``older_than_s`` seconds ago: its size in bytes,
+        or None when it is missing or fresh (kept).
+
+        Safe against a concurrent write of the same content: the blob is first renamed into ``.tmp`` (atomic), then
+        its age is read; a write that touched it before the rename makes it fresh and it is moved back, a write
+        after the rename finds it missing and stores it anew."""
+        p = self.path(sha)
+        trash = self.tmp_dir / f"gc-{sha}-{os.getpid()}-{threading.get_ident()}"
+        try:
+            os.rename(p, trash)
+        except FileNotFoundError:
+            return None
+        st = trash.stat()
+        if time.time() - st.st_mtime <= older_than_s:
+            for attempt in range(3):  # put back (identical bytes, should a writer have stored it meanwhile)
+                p.parent.mkdir(parents=True, exist_ok=True)
+                try:
+                    os.replace(trash, p)
+                    break
+                except FileNotFoundError:
+                    if attempt == 2:
+                        raise
+            return None
+        trash.unlink()
+        self._prune(p)
+        return int(st.st_size)
 
     def iter_shas(self) -> Iterator[str]:
         """Every stored digest (for audits and tests)."""
         for p in self.root.glob("??/??/*"):
             if p.is_file() and _SHA_RE.match(p.name):
                 yield p.name
+
+    def iter_stats(self) -> Iterator[tuple[str, os.stat_result]]:
+        """Every stored digest with its file's ``os.stat`` (size, mtime: when it was last written)."""
+        for p in self.root.glob("??/??/*"):
+            if not _SHA_RE.match(p.name):
+                continue
+            try:
+                st = p.stat()
+            except FileNotFoundError:  # deleted meanwhile
+                continue
+            if stat.S_ISREG(st.st_mode):
+                yield p.name, st
+
+    def iter_tmp(self) -> Iterator[tuple[Path, os.stat_result]]:
+        """The files in ``.tmp`` (writes in progress, or left by crashed writers) with their ``os.stat``."""
+        for p in self.tmp_dir.iterdir():
+            try:
+                st = p.stat()
+            except FileNotFoundError:
+                continue
+            if stat.S_ISREG(st.st_mode):
+                yield p, st
 
     def sweep_tmp(self, older_than_s: float = 3600.0) -> int:
         """Remove temp files left by crashed writers; returns how many were removed."""
