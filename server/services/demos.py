@@ -38,6 +38,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 API = "/api/v1"
+
+
 # -- reading -----------------------------------------------------------------------------------
 def get_demo(session: Session, demo_id: int) -> Demo:
     return get_or_404(session, Demo, demo_id, "demo")

@@ -169,7 +169,6 @@ def test_batched_icp_recovers_yaw_and_shift() -> None:
         assert abs(y - yaw_true) < 2e-3 and np.linalg.norm(s - shift_true) < 1e-3, (y, s)
 
 
-
 @pytest.mark.parametrize(
     ("iterations", "distances", "schedule", "coarse"),
     [

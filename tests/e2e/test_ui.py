@@ -435,7 +435,6 @@ def test_point_prompt_on_the_large_view_resegments_that_frame(page: Page, live_s
     assert {m["source"] for m in frames[frame + 1]["masks"]} == {"imported"}
 
 
-
 def test_a_click_on_the_large_views_last_pixel_is_a_prompt_on_the_image(page: Page, live_server: LiveServer) -> None:
     """The view's outer edge maps to the last pixel (w - 1, h - 1): the server accepts it (it refuses
     points off the image with 422, which the page would show in its error banner)."""

@@ -120,7 +120,6 @@ def test_delete_demo_removes_unshared_blobs(client: TestClient, settings: Settin
     assert list(blobs.iter_shas()) == []
 
 
-
 @pytest.mark.parametrize("delete", ["demo", "live"])
 def test_deleting_a_demo_or_live_scene_removes_its_runs_videos(
     client: TestClient, settings: Settings, demo: dict, delete: str
@@ -192,7 +191,6 @@ def test_job_starting_routes_answer_202(client: TestClient, demo: dict) -> None:
     assert [j["kind"] for j in client.get("/api/v1/jobs", params={"kind": "segment"}).json()] == ["segment"]
 
 
-
 @pytest.mark.parametrize(
     ("body", "detail"),
     [
@@ -214,7 +212,6 @@ def test_segment_request_outside_the_demo_is_refused(client: TestClient, demo: d
     assert client.get("/api/v1/jobs").json() == []
 
 
-
 def test_live_json_validation_errors_look_like_every_other_bodys(client: TestClient, demo: dict) -> None:
     """``POST /live`` parses its JSON body itself: its 422 list must match FastAPI's (loc from "body")."""
     r = client.post("/api/v1/live", json={"task": "coke_tray", "width": 5})
@@ -223,7 +220,6 @@ def test_live_json_validation_errors_look_like_every_other_bodys(client: TestCli
     assert (err["loc"], err["type"], "url" in err) == (["body", "width"], "greater_than_equal", False)
     ref = client.post(f"/api/v1/demos/{demo['id']}/extract", json={"method": 5}).json()["detail"][0]
     assert ref["loc"][0] == "body" and set(err) == set(ref) | {"ctx"}
-
 
 
 def test_tasks_are_the_cores_and_an_unknown_one_is_refused_at_once(client: TestClient) -> None:
@@ -235,7 +231,6 @@ def test_tasks_are_the_cores_and_an_unknown_one_is_refused_at_once(client: TestC
     r = client.post("/api/v1/live", json={"task": "bogus", "seed": 0})
     assert (r.status_code, r.json()["detail"]) == (422, f"unknown task 'bogus'; valid tasks are {', '.join(TASKS)}")
     assert client.get("/api/v1/jobs").json() == []
-
 
 
 @pytest.mark.parametrize("what", ["rgb", "thumbnail"])  # a route's blob and the cached hot read
