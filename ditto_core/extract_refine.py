@@ -70,6 +70,60 @@ def hand_slip(
     return rotation_angle(ref.T_b_a[:3, :3] @ np.asarray(T_b_a)[:3, :3].T)
 
 
+class _StepRefinement:
+    """The refinement attempts of one step: the flow + RANSAC motion ``M`` (4, 4, a -> b, camera frame) and both
+    frames as (H, W) uint8 grey and (H, W) metres depth; ``centre`` (3,), metres: where rotation and translation
+    changes are measured (the tracked region's centroid in frame a)."""
+
+    def __init__(
+        self, cfg: ExtractConfig, K: Intrinsics, M: np.ndarray, gray_a: np.ndarray, depth_a: np.ndarray,
+        gray_b: np.ndarray, depth_b: np.ndarray, centre: np.ndarray, seed: int, timings: dict[str, float],
+    ) -> None:  # fmt: skip
+        self.cfg, self.K, self.M, self.seed, self.timings = cfg, K, M, seed, timings
+        self.ga, self.da, self.gb, self.db = gray_a, depth_a, gray_b, depth_b
+        self.centre = centre
+
+    def attempt(
+        self, ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
+        check: tuple[np.ndarray, np.ndarray],
+    ) -> np.ndarray | None:  # fmt: skip
+        """The refinement on the masks ``ma``/``mb`` (with the hand as ``support``) if it passes the divergence guard
+        and the held-out check on ``check`` (masks of a and b); M when the region is too small to refine, None when
+        it is rejected."""
+        cfg, M = self.cfg, self.M
+        t = time.perf_counter()
+        opts = refine_options(cfg, int(np.count_nonzero(ma)))  # ma: the object's own mask (any hand: support)
+        ref = refine_motion_direct(
+            self.ga, self.da, ma, self.gb, self.db, mb, self.K, M, seed=self.seed, **(support or {}), **opts
+        )
+        self.timings["refine"] += time.perf_counter() - t
+        if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
+            return M
+        dr, dt = motion_change(ref.T_b_a, M, self.centre)
+        if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
+            return None
+        if cfg.refine_validate:
+            ca, cb = check
+            (c0, c1), _ = photometric_agreement(
+                self.ga, self.da, ca, self.gb, cb, self.K, [M, ref.T_b_a], exclude=ref.sample
+            )
+            if not (1.0 - c1) <= cfg.refine_validate_slack * (1.0 - c0):  # held-out pixels agree less (or NaN)
+                return None
+        return ref.T_b_a
+
+    def with_hand(
+        self, ma: np.ndarray, mb: np.ndarray, hands: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """The object (masks in a and b) with the hand holding it (``hands``: its masks in a and b) at full weight:
+        the hand's pixels join the point-to-plane term like the object's and the photometric term at
+        ``cfg.refine_hand_photometric`` (1: simply the object and hand masks' union)."""
+        ha, hb = hands
+        if self.cfg.refine_hand_photometric == 1.0:
+            return ma | ha, mb | hb, {}
+        sup = {"support_a": ha, "support_b": hb, "support_weight": 1.0}
+        return ma, mb, {**sup, "support_photometric": self.cfg.refine_hand_photometric}
+
+
 def refine_step(
     cfg: ExtractConfig, K: Intrinsics, T_b_a: np.ndarray, rgb_a: np.ndarray, depth_a: np.ndarray, mask_a: np.ndarray,
     rgb_b: np.ndarray, depth_b: np.ndarray, mask_b: np.ndarray, seed: int, *,
@@ -87,84 +141,49 @@ def refine_step(
         tracked_with_hand: the step was tracked on object and hand (asked for, or the object nearly hidden).
         timings: ``"refine"`` and ``"hand_gate"`` get the seconds spent here.
     """
-    M = T_b_a
     ma, mb = mask_a, mask_b
     pts, _ = lift_depth(depth_a, K, ma)
     if len(pts) == 0:
-        return M
-    hand = cfg.refine_with_hand and hands is not None
+        return T_b_a
     ga, gb = gray_image(rgb_a), gray_image(rgb_b)
-
-    def attempt(
-        ma: np.ndarray, mb: np.ndarray, support: dict[str, Any] | None = None, *,
-        check: tuple[np.ndarray, np.ndarray],
-    ) -> np.ndarray | None:  # fmt: skip
-        """The accepted refinement, M when the region is too small to refine, None when it is rejected."""
-        t = time.perf_counter()
-        opts = refine_options(cfg, int(np.count_nonzero(ma)))  # ma: the object's own mask (any hand: support)
-        ref = refine_motion_direct(ga, depth_a, ma, gb, depth_b, mb, K, M, seed=seed, **(support or {}), **opts)
-        timings["refine"] += time.perf_counter() - t
-        if ref.pixels < cfg.refine_min_pixels or ref.used < cfg.refine_min_pixels // 2:
-            return M
-        dr, dt = motion_change(ref.T_b_a, M, pts.mean(axis=0))
-        if dr > cfg.refine_max_rotation or dt > cfg.refine_max_translation:
-            return None
-        if cfg.refine_validate:
-            ca, cb = check
-            (c0, c1), _ = photometric_agreement(ga, depth_a, ca, gb, cb, K, [M, ref.T_b_a], exclude=ref.sample)
-            if not (1.0 - c1) <= cfg.refine_validate_slack * (1.0 - c0):  # held-out pixels agree less (or NaN)
-                return None
-        return ref.T_b_a
-
-    def hand_masks() -> tuple[np.ndarray, np.ndarray]:
-        assert hands is not None
-        return hands
-
-    def hand_region(ma: np.ndarray, mb: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-        """The object (masks in a and b) with the hand holding it at full weight: the hand's pixels join the
-        point-to-plane term like the object's and the photometric term at ``cfg.refine_hand_photometric``
-        (1: simply the object and hand masks' union)."""
-        ha, hb = hand_masks()
-        if cfg.refine_hand_photometric == 1.0:
-            return ma | ha, mb | hb, {}
-        sup = {"support_a": ha, "support_b": hb, "support_weight": 1.0}
-        return ma, mb, {**sup, "support_photometric": cfg.refine_hand_photometric}
-
+    step = _StepRefinement(cfg, K, T_b_a, ga, depth_a, gb, depth_b, pts.mean(axis=0), seed, timings)
+    hand = cfg.refine_with_hand and hands is not None  # the hand may still join (support, fallback)
     check = (ma, mb)
     support: dict[str, Any] | None = None
     if tracked_with_hand and cfg.refine_hand_photometric != 1.0 and hands is not None:
         # the hand's pixels become the full-weight support of the object's (photometric: refine_hand_photometric)
-        ha, hb = hand_masks()
+        ha, hb = hands
         if core_pixels(ma) < cfg.refine_min_pixels:
-            return M
-        ma, mb, support = hand_region(ma & ~ha, mb & ~hb)
+            return T_b_a
+        ma, mb, support = step.with_hand(ma & ~ha, mb & ~hb, hands)
         hand = False
     elif core_pixels(ma) < cfg.refine_min_pixels:
-        if not hand:
-            return M
+        if not hand or hands is None:
+            return T_b_a
         # too little of the object shows: refine on the object and the hand holding it (rigid in the grasp)
-        ha, hb = hand_masks()
+        ha, hb = hands
         check = (ma | ha, mb | hb)
         hand = False
         if core_pixels(check[0]) < cfg.refine_min_pixels:
-            return M
-        ma, mb, support = hand_region(ma, mb)
-    elif hand and cfg.refine_hand_support > 0:
+            return T_b_a
+        ma, mb, support = step.with_hand(ma, mb, hands)
+    elif hand and hands is not None and cfg.refine_hand_support > 0:
         # the hand holding the object joins with a small weight: it decides what the object's own pixels leave
         # unobserved (a plain ring's or a streaked roll's turn about its axis), hardly anything else
-        ha, hb = hand_masks()
+        ha, hb = hands
         support = {"support_a": ha, "support_b": hb, "support_weight": cfg.refine_hand_support}
-    out = attempt(ma, mb, support, check=check)
-    if support and hand and out is not None and out is not M and cfg.refine_hand_gate is not None:
+    out = step.attempt(ma, mb, support, check=check)
+    gate = cfg.refine_hand_gate
+    if support and hand and hands is not None and out is not None and out is not T_b_a and gate is not None:
         # the support assumes a rigid grasp: keep it only where the hand's own motion agrees with the result
-        ha, hb = hand_masks()
+        ha, hb = hands
         t = time.perf_counter()
         slip = hand_slip(ga, depth_a, ha, gb, depth_b, hb, K, out, seed, cfg)
         timings["hand_gate"] += time.perf_counter() - t
-        if not slip <= cfg.refine_hand_gate:  # the hand moved otherwise (or showed too little to tell)
-            out = attempt(ma, mb, check=(ma, mb))
+        if not slip <= gate:  # the hand moved otherwise (or showed too little to tell)
+            out = step.attempt(ma, mb, check=(ma, mb))
             hand = False  # nor is it a rigid extension of the object for the fallback below
-    if out is None and hand and cfg.refine_hand_fallback:
+    if out is None and hand and hands is not None and cfg.refine_hand_fallback:
         # checked on the object's own pixels: the (textureless, maybe not rigid) hand must not dilute the check
-        out = attempt(*hand_region(ma, mb), check=(ma, mb))
+        out = step.attempt(*step.with_hand(ma, mb, hands), check=(ma, mb))
     return out
