@@ -62,6 +62,7 @@ def choose_secondary(
     max_distance: float = 0.05,
     max_points: int = 4000,
     seed: int = 0,
+    static: np.ndarray | None = None,
 ) -> SecondaryChoice:
     """Pick the segment nearest in 3D to the manipulated object (paper appendix heuristic).
 
@@ -71,12 +72,17 @@ def choose_secondary(
         K: intrinsics.
         object_points: (N, 3) metres, camera frame, the manipulated object's points at that frame.
         max_distance: metres; when every segment is farther, there is no secondary object (e.g. re-orienting).
+        static: (H, W) bool, optional: pixels showing the same surface as in the hand-free frame 0. Given, a
+            segment's distance is measured on its static pixels only: a target is static scenery, and a few
+            pixels of the object or the arm that a segment took at a depth edge (mixed depth) would otherwise
+            set its distance (paperroll held-out demo_2: 4 of the wall's 13449 px at the roll's depth, 8 mm
+            from it, the wall 0.4 m behind).
     """
     rng = np.random.default_rng(seed)
     obj = _subsample(np.asarray(object_points, dtype=np.float64).reshape(-1, 3), max_points, rng)
     dists = np.full(len(segment_masks), np.inf)
     for i, m in enumerate(segment_masks):
-        pts, _ = lift_depth(depth, K, m)
+        pts, _ = lift_depth(depth, K, m if static is None else m & static)
         dists[i] = min_distance(obj, _subsample(pts, max_points, rng))
     if dists.size == 0 or not np.isfinite(dists).any():
         return SecondaryChoice(None, dists)
@@ -140,11 +146,12 @@ def pick_secondary(
         ov = {i: float((sil & m).sum()) / max(float(m.sum()), 1.0) for i, sil in sils.items()}
         best = max(ov, key=lambda i: ov[i]) if ov else None
         owner.append(best if best is not None and ov[best] >= 0.3 else None)
-    choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed)
-    d = choice.distances
     with np.errstate(invalid="ignore"):
         tol = cfg.propagate.depth_tolerance + 0.02 * depth_squared(depth_l)
         unchanged = np.abs(depth_l - depth_0) < tol  # the same surface as in the hand-free frame 0
+    # the distance to a segment's static pixels (a target is static scenery: not its pixels taken at a depth edge)
+    choice = choose_secondary(segs_l, depth_l, K, obj_pts, max_distance=np.inf, seed=cfg.seed, static=unchanged)
+    d = choice.distances
     rejected: list[str] = []
 
     def plausible(j: int) -> bool:

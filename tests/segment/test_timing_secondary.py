@@ -60,3 +60,43 @@ def test_min_distance_and_secondary_choice() -> None:
     assert ch.index == 1 and ch.distances[1] < 0.008 < 0.1 < ch.distances[0]
     far = choose_secondary([m1, m2], depth, K, obj + np.array([0, 0, 1.0]), max_distance=0.05)
     assert far.index is None
+
+
+def test_secondary_distance_on_static_pixels_only() -> None:
+    """A far wall segment that took a few pixels at the object's depth (a depth edge) is not 'touching' it."""
+    K = Intrinsics(100.0, 100.0, 49.5, 49.5, 100, 100)
+    depth0 = np.full((100, 100), 1.2, np.float32)  # frame 0: the wall 1.2 m away
+    depth = depth0.copy()
+    wall = np.zeros((100, 100), bool)
+    wall[0:20, :] = True
+    depth[18:20, 40:42] = 0.6  # 4 mixed-depth pixels of the wall segment at the held object's depth
+    obj = np.array([[(41 - 49.5) / 100 * 0.6, (21 - 49.5) / 100 * 0.6, 0.6]])  # the object just below them
+    static = np.abs(depth - depth0) < 0.01
+    assert choose_secondary([wall], depth, K, obj).index == 0  # the plain minimal distance: ~1 cm
+    ch = choose_secondary([wall], depth, K, obj, static=static)
+    assert ch.index is None and ch.distances[0] > 0.5
+
+
+def test_t_start_of_a_part_starting_slowly_under_a_holding_hand() -> None:
+    """The hand closes on a drawer handle at frame 10 and holds still; the drawer starts slowly (0.9, 2, 4, then
+    10 mm per frame) and the tracker lags behind it, so the hand's relative flow rises for two frames before the
+    motion onset: that is not the hand arriving, the grasp stays at frame 10."""
+    n = 40
+    v = np.zeros(n)
+    v[16:19] = [0.0009, 0.002, 0.004]
+    v[19:30] = 0.01
+    x = np.cumsum(v)
+    d = np.full(n, 0.02)
+    d[:10] = np.linspace(0.3, 0.03, 10)
+    rel = np.full(n, 0.1)
+    rel[:4] = np.nan
+    rel[4:10] = 8.0  # the approach
+    rel[16:18] = 1.6  # the tracker lagging behind the slowly starting drawer
+    est = estimate_time_steps(d, x, hand_motion=rel, speed=v)
+    assert est.motion_onset is not None and est.motion_onset > 17
+    assert est.time_steps.t_start == 10
+    # the same relative flow with the drawer still at rest (the hand re-grasping) moves the grasp after it
+    v2 = v.copy()
+    v2[16:18] = 0.0
+    est2 = estimate_time_steps(d, np.cumsum(v2), hand_motion=rel, speed=v2)
+    assert est2.time_steps.t_start == 18
