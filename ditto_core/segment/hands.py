@@ -57,6 +57,9 @@ class HandConfig:
     min_area: float = 1.5e-3  # fraction of the image: smaller fallback regions are ignored
     skin_fraction: float = 0.3  # a fallback region this skin-coloured is a hand even off the border
     border_margin: int = 3  # px: a region touching this border band is an arm entering the view
+    # a fallback region lying this much inside the previous frame's hand mask, and at least this fraction of that
+    # mask's size, is still that hand (an arm that ends inside the view once the hand moved in; 0: off)
+    follow_fraction: float = 0.5
     object_margin: int = 7  # px dilation of the tracked object removed from the fallback ...
     # ... except pixels this far (m) in front of every tracked-object pixel within the margin (the hand or arm
     # passing over an object: its outline next to the object is hand, not the object's moved edge); 0: off.
@@ -177,6 +180,7 @@ class HandDetector:
         rgb0: np.ndarray | None = None,
         depth0: np.ndarray | None = None,
         object_mask: np.ndarray | None = None,
+        previous: np.ndarray | None = None,
     ) -> HandResult:
         """Segment the hand of one frame.
 
@@ -184,6 +188,8 @@ class HandDetector:
             rgb: (H, W, 3) uint8 RGB; depth: (H, W) float metres (NaN invalid).
             rgb0, depth0: the hand-free first frame, for the fallback (omit: no fallback).
             object_mask: (H, W) bool predicted mask of the manipulated object, kept out of the hand.
+            previous: (H, W) bool hand mask of the previous frame: a fallback region that mostly lies in it and
+                is of its size is still the hand, even when it neither touches the border nor looks like skin.
         """
         cfg = self.config
         shape = depth.shape[:2]
@@ -211,11 +217,11 @@ class HandDetector:
         if rgb0 is None or depth0 is None:
             return HandResult(mask=np.zeros(shape, dtype=bool), source=HandSource.NONE, landmarks=lms)
         ch = change_mask(rgb, depth, rgb0, depth0, cfg) & ~object_margin(obj, depth, cfg)
-        mask = self._fallback_regions(ch, rgb)
+        mask = self._fallback_regions(ch, rgb, previous)
         src = HandSource.FALLBACK if mask.any() else HandSource.NONE
         return HandResult(mask=mask, source=src, landmarks=lms)
 
-    def _fallback_regions(self, change: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    def _fallback_regions(self, change: np.ndarray, rgb: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
         cfg = self.config
         h, w = change.shape
         n, lab, stats, _ = cv2.connectedComponentsWithStats(change.astype(np.uint8), connectivity=8)
@@ -233,7 +239,11 @@ class HandDetector:
             if touches:
                 keep[i] = True
                 continue
-            keep[i] = float(skin[lab == i].mean()) >= cfg.skin_fraction
+            region = lab == i
+            keep[i] = float(skin[region].mean()) >= cfg.skin_fraction
+            if not keep[i] and previous is not None and cfg.follow_fraction > 0:
+                inside = float(previous[region].sum())
+                keep[i] = inside >= cfg.follow_fraction * area and area >= cfg.follow_fraction * float(previous.sum())
         return keep[lab]
 
 

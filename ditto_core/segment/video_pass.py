@@ -149,7 +149,7 @@ def track_video(
             veto = color_veto(rgb, ag, tr.colors, hand_colors)
             rendered.append((sil, zb, veto))
             agree |= ag & ~veto
-        hand = detector.detect(rgb, depth, rgb0=rgb0, depth0=depth0, object_mask=agree)
+        hand = detector.detect(rgb, depth, rgb0=rgb0, depth0=depth0, object_mask=agree, previous=prev_hand)
         # object-coloured blobs of the hand mask next to a touched object are that object (a ball between
         # the fingers): its own pixels to track, not the hand's
         taken: list[np.ndarray | None] = []

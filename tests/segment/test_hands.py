@@ -61,3 +61,30 @@ def test_object_margin_spares_the_arm_in_front_of_the_object() -> None:
     # off: the plain dilation
     plain = object_margin(obj, depth, HandConfig(object_margin=7, margin_in_front=0.0))
     assert plain[20:40, 42:44].all() and plain.sum() > m.sum()
+
+
+def test_fallback_keeps_the_hand_of_the_previous_frame_inside_the_view() -> None:
+    """An arm that entered from the border and now ends inside the view (a blue sleeve, little skin): the
+    changed region that lies in the previous frame's hand mask and is of its size is still the hand; a small
+    changed blob in it (a released cube) and any region without a previous hand are not."""
+    h, w = 120, 160
+    rgb0 = np.full((h, w, 3), (200, 200, 200), np.uint8)
+    depth0 = np.full((h, w), 1.0, np.float32)
+    rgb, depth = rgb0.copy(), depth0.copy()
+    rgb[30:70, 40:100] = (40, 60, 160)  # the sleeve and hand, 0.2 m closer, off the border
+    depth[30:70, 40:100] = 0.8
+    prev = np.zeros((h, w), bool)
+    prev[25:70, 35:100] = True  # last frame's hand mask (there it still touched the border)
+    cube = np.zeros((h, w), bool)
+    cube[90:100, 120:130] = True
+    rgb[cube], depth[cube] = (60, 60, 160), 0.9
+    prev_cube = prev | cube
+    with HandDetector(HandConfig(use_mediapipe=False, min_area=1e-3)) as det:
+        res = det.detect(rgb, depth, rgb0=rgb0, depth0=depth0, previous=prev_cube)
+        alone = det.detect(rgb, depth, rgb0=rgb0, depth0=depth0)
+        off = HandDetector(HandConfig(use_mediapipe=False, min_area=1e-3, follow_fraction=0.0))
+        res_off = off.detect(rgb, depth, rgb0=rgb0, depth0=depth0, previous=prev_cube)
+        off.close()
+    assert res.source is HandSource.FALLBACK
+    assert res.mask[30:70, 40:100].all() and not res.mask[cube].any()
+    assert alone.source is HandSource.NONE and res_off.source is HandSource.NONE
