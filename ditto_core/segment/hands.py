@@ -57,8 +57,9 @@ class HandConfig:
     min_area: float = 1.5e-3  # fraction of the image: smaller fallback regions are ignored
     skin_fraction: float = 0.3  # a fallback region this skin-coloured is a hand even off the border
     border_margin: int = 3  # px: a region touching this border band is an arm entering the view
-    # a fallback region lying this much inside the previous frame's hand mask, and at least this fraction of that
-    # mask's size, is still that hand (an arm that ends inside the view once the hand moved in; 0: off)
+    # a fallback region lying this much inside the previous frame's hand mask, at least this fraction of that
+    # mask's size and with min_area skin-coloured px, is still that hand (an arm that ends inside the view once
+    # the hand moved in; 0: off)
     follow_fraction: float = 0.5
     object_margin: int = 7  # px dilation of the tracked object removed from the fallback ...
     # ... except pixels this far (m) in front of every tracked-object pixel within the margin (the hand or arm
@@ -188,8 +189,9 @@ class HandDetector:
             rgb: (H, W, 3) uint8 RGB; depth: (H, W) float metres (NaN invalid).
             rgb0, depth0: the hand-free first frame, for the fallback (omit: no fallback).
             object_mask: (H, W) bool predicted mask of the manipulated object, kept out of the hand.
-            previous: (H, W) bool hand mask of the previous frame: a fallback region that mostly lies in it and
-                is of its size is still the hand, even when it neither touches the border nor looks like skin.
+            previous: (H, W) bool hand mask of the previous frame: a fallback region that mostly lies in it, is of
+                its size and holds a hand's worth of skin-coloured pixels (``min_area``) is still the hand, even when
+                it neither touches the border nor is mostly skin-coloured (a sleeve).
         """
         cfg = self.config
         shape = depth.shape[:2]
@@ -240,8 +242,11 @@ class HandDetector:
                 keep[i] = True
                 continue
             region = lab == i
-            keep[i] = float(skin[region].mean()) >= cfg.skin_fraction
-            if not keep[i] and previous is not None and cfg.follow_fraction > 0:
+            n_skin = int(skin[region].sum())
+            keep[i] = n_skin >= cfg.skin_fraction * area
+            if not keep[i] and previous is not None and cfg.follow_fraction > 0 and n_skin >= min_area:
+                # still the previous frame's hand: mostly inside its mask, of its size, with a hand's worth of skin
+                # in it (a door swung closer than in frame 0 that the hand mask once touched has none)
                 inside = float(previous[region].sum())
                 keep[i] = inside >= cfg.follow_fraction * area and area >= cfg.follow_fraction * float(previous.sum())
         return keep[lab]

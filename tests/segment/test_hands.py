@@ -64,14 +64,15 @@ def test_object_margin_spares_the_arm_in_front_of_the_object() -> None:
 
 
 def test_fallback_keeps_the_hand_of_the_previous_frame_inside_the_view() -> None:
-    """An arm that entered from the border and now ends inside the view (a blue sleeve, little skin): the
-    changed region that lies in the previous frame's hand mask and is of its size is still the hand; a small
-    changed blob in it (a released cube) and any region without a previous hand are not."""
+    """An arm that entered from the border and now ends inside the view (a blue sleeve, 20 % skin): the changed
+    region that lies in the previous frame's hand mask, is of its size and holds skin is still the hand; a small
+    changed blob in it (a released cube), a region without skin and any region without a previous hand are not."""
     h, w = 120, 160
     rgb0 = np.full((h, w, 3), (200, 200, 200), np.uint8)
     depth0 = np.full((h, w), 1.0, np.float32)
     rgb, depth = rgb0.copy(), depth0.copy()
     rgb[30:70, 40:100] = (40, 60, 160)  # the sleeve and hand, 0.2 m closer, off the border
+    rgb[30:38, 40:100] = (222, 173, 143)  # the hand: 20 % of the region skin-coloured (the rule's 30 % not met)
     depth[30:70, 40:100] = 0.8
     prev = np.zeros((h, w), bool)
     prev[25:70, 35:100] = True  # last frame's hand mask (there it still touched the border)
@@ -88,3 +89,8 @@ def test_fallback_keeps_the_hand_of_the_previous_frame_inside_the_view() -> None
     assert res.source is HandSource.FALLBACK
     assert res.mask[30:70, 40:100].all() and not res.mask[cube].any()
     assert alone.source is HandSource.NONE and res_off.source is HandSource.NONE
+    # without a hand's worth of skin (a door swung closer than in frame 0 that the hand mask once covered): not hand
+    rgb[30:38, 40:100] = (40, 60, 160)
+    with HandDetector(HandConfig(use_mediapipe=False, min_area=1e-3)) as det:
+        door = det.detect(rgb, depth, rgb0=rgb0, depth0=depth0, previous=prev_cube)
+    assert door.source is HandSource.NONE
