@@ -60,14 +60,23 @@ def sample_frames(
 
 
 def tracking_mask(recording: Recording, i: int, min_pixels: int) -> tuple[np.ndarray | None, bool]:
-    """The mask to track at frame i and whether it includes the hand: the object mask, or, when the object
-    shows fewer than ``min_pixels`` pixels and a hand mask exists, the object and the hand holding it."""
+    """The mask to track at frame i and whether it includes the hand: the object's visible pixels, or, when the
+    object shows fewer than ``min_pixels`` of them and a hand mask exists, the object and the hand holding it.
+
+    Visible means in the object mask and not in the hand mask: where the two overlap, the hand is in front of
+    the object (the segmenter's mask of an object hidden in the fist is its last visible mask moved with the
+    hand, drawn over the hand, ``segment.track.hidden_mask``), and those pixels move as the hand's surface, not
+    the object's. Masks that never overlap (rendered ground truth) are tracked unchanged.
+    """
     m = recording.mask(MaskKind.OBJECT, i)
+    h = recording.mask(MaskKind.HAND, i)
+    if h is not None and not h.any():
+        h = None
+    if m is not None and h is not None:
+        m = m & ~h
     n = 0 if m is None else int(m.sum())
-    if min_pixels > 0 and n < min_pixels:
-        h = recording.mask(MaskKind.HAND, i)
-        if h is not None and h.any():
-            return (h if m is None else (m | h)), True
+    if min_pixels > 0 and n < min_pixels and h is not None:
+        return (h if m is None else (m | h)), True
     return (m if n > 0 else None), False
 
 
