@@ -37,6 +37,7 @@ __all__ = [
     "apply_split",
     "refine_poses",
     "static_while_moving",
+    "StaticInside",
 ]
 
 
@@ -380,3 +381,31 @@ def static_while_moving(
     keep = static & ~moving
     out[vs[keep], us[keep]] = True
     return out
+
+
+class StaticInside:
+    """Pixels of the part's surroundings seen static while the part moved (:func:`static_while_moving`), with
+    the depth each showed then and in how many frames: the carcass's inside that a swinging door reveals.
+
+    One frame's verdict can be wrong where the part's surface slides along itself (a drawer's floor revealed at
+    frame t was hidden behind the front at t-1, so the step does not explain it, while the floor plane keeps the
+    pixel's depth); the inside of a carcass is seen static frame after frame.
+    """
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        self.seen = np.zeros(shape, dtype=bool)  # ever seen static
+        self.depth = np.full(shape, np.nan, np.float32)  # metres, the depth when last seen static
+        self.count = np.zeros(shape, np.int32)  # in how many frames
+
+    def add(self, static: np.ndarray, depth: np.ndarray) -> None:
+        """Record one frame's ``static`` (H, W) bool verdicts with its ``depth`` (H, W) metres."""
+        self.seen |= static
+        self.depth[static] = depth[static]
+        self.count[static] += 1
+
+    def still(self, depth: np.ndarray, tolerance: float, min_count: int = 2) -> np.ndarray:
+        """(H, W) bool: seen static in at least ``min_count`` frames and still showing that surface (``depth``
+        within ``tolerance`` metres + 0.02 m per m^2 of depth); a part moved over such a pixel later is not."""
+        with np.errstate(invalid="ignore"):
+            near = np.abs(depth - self.depth) < tolerance + 0.02 * depth_squared(depth)
+        return (self.count >= min_count) & near

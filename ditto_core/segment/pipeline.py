@@ -26,7 +26,13 @@ import numpy as np
 from ditto_core.camera import lift_depth, valid_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording
-from ditto_core.segment.articulated import apply_split, refine_poses, split_parts, static_while_moving
+from ditto_core.segment.articulated import (
+    StaticInside,
+    apply_split,
+    refine_poses,
+    split_parts,
+    static_while_moving,
+)
 from ditto_core.segment.boundary import fill_dropouts, hand_band
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector, warm_up_detector
@@ -220,7 +226,7 @@ def segment_recording(
     frames: list[FrameReport] = []
     good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
     hidden: list[int] = []
-    inside_static = np.zeros(obj.mask0.shape, dtype=bool)  # pixels seen static while the part moved (carcass)
+    inside = StaticInside(obj.mask0.shape)  # pixels seen static while the part moved (the carcass's inside)
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
         depth = cached.depth(t)
@@ -285,13 +291,21 @@ def segment_recording(
                 if ts.t_stop is None or t <= ts.t_stop:
                     free &= near
                 if carcass is not None:
-                    free &= ~carc
+                    # nor the carcass's inside where it still shows the surface seen static while the part moved
+                    # (a door's revealed inside, of the door's grey rather than the hand's colours, that the colour
+                    # test below leaves: the dark side wall; cabinet_open frame 45)
+                    free &= ~carc & ~inside.still(depth, cfg.parts.depth_tolerance)
                 plain = free & above_table(heights, depth, cfg)
                 if other is not None:
                     plain &= ~other
                 rec = color_reclaim(rgb_t, plain, obj.colors, hand_colors)
                 low = free & ~plain & ~dilate_mask(hm, cfg.finger_margin)
                 rec |= color_reclaim(rgb_t, low, obj.colors, sec.colors if sec is not None else bg_colors)
+                if carcass is not None:
+                    # and clearly the part's colours rather than the carcass's: the inside a swinging door reveals
+                    # (not in the frame-0 carcass model) has the door's grey rather than the hand's colours
+                    # (cabinet_open frame 45: +13 700 px of the cabinet's inside joined the door)
+                    rec &= color_reclaim(rgb_t, rec, obj.colors, carcass.colors)
                 om |= touching(rec, om)
                 if carcass is not None:
                     # the part's inside, revealed as it is pulled out (a drawer's walls and floor: not in the frame-0
@@ -303,10 +317,9 @@ def segment_recording(
                         new = ~(np.abs(depth - depth0) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth))
                     cand = above_table(heights, depth, cfg) & new & ~om & ~hm & ~carc
                     M = obj.poses[t] @ np.linalg.inv(obj.poses[t - 1])
-                    inside_static |= static_while_moving(
-                        cand, depth, cached.depth(t - 1), M, K, cfg.parts.depth_tolerance
-                    )
-                    cand &= ~inside_static
+                    tol = cfg.parts.depth_tolerance
+                    inside.add(static_while_moving(cand, depth, cached.depth(t - 1), M, K, tol), depth)
+                    cand &= ~inside.seen
                     rev = color_reclaim(rgb_t, cand, obj.colors, carcass.colors)
                     rev &= color_reclaim(rgb_t, rev, obj.colors, hand_colors)
                     # next to it across the edge's dropout ring (no depth along the front's top edge)

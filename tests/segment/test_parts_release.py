@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels
-from ditto_core.segment.articulated import fill_nearest, part_labels, part_votes, refine_motion
+from ditto_core.segment.articulated import StaticInside, fill_nearest, part_labels, part_votes, refine_motion
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.propagate import PropagateConfig, render_points, split_static
 from ditto_core.segment.timing import estimate_time_steps
@@ -271,3 +271,18 @@ def test_unvoted_pixels_join_the_part_of_their_colour() -> None:
     # a ratio of 0 assigns nothing
     a4, b4 = fill_by_color(rgb, region, moving, static, ratio=0)
     assert (a4 == moving).all() and (b4 == static).all()
+
+
+def test_static_inside_needs_two_frames_and_the_same_surface() -> None:
+    inside = StaticInside((2, 3))
+    depth = np.full((2, 3), 1.0, np.float32)  # the carcass's inside wall at 1 m
+    first = np.array([[True, True, False], [False, False, False]])
+    inside.add(first, depth)
+    assert not inside.still(depth, 0.01).any()  # one frame's verdict is no evidence (a drawer's floor)
+    inside.add(np.array([[True, False, False], [False, False, False]]), depth)
+    assert inside.still(depth, 0.01).tolist() == [[True, False, False], [False, False, False]]
+    assert inside.seen.tolist() == first.tolist()
+    moved_over = depth.copy()
+    moved_over[0, 0] = 0.9  # a part moved in front of that pixel later: it shows the part, not the wall
+    assert not inside.still(moved_over, 0.01).any()
+    assert inside.still(depth + 0.02, 0.01)[0, 0]  # within 1 cm + 2 cm/m^2 at 1 m
