@@ -58,7 +58,15 @@ class StepMetrics(BaseModel):
     inliers: int
     inlier_ratio: float
     rmse: float = Field(description="RMSE of the inliers after the refit, metres")
-    weak: bool = Field(description="fewer inliers than the configured minimum: the motion is unreliable")
+    weak: bool = Field(
+        description="the motion is unreliable: fewer inliers than the configured minimum, or contradicted by "
+        "frame b's depth (free_space above the configured maximum)"
+    )
+    free_space: float = Field(
+        0.0,
+        description="fraction of the object's points (frame a) that the motion moves in front of surfaces frame b "
+        "sees behind them, outside its object and hand masks (ditto_core.free_space); 0 for no evidence",
+    )
     via: list[int] = Field(
         default_factory=list,
         description="intermediate frames the step was tracked through (empty: estimated directly)",

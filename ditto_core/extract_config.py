@@ -65,6 +65,15 @@ class ExtractConfig:
     # 380 of 17 511 pixels, the fit 0.40 rad off) is re-estimated through the intermediate frames as well; the
     # re-tracked motion replaces it only when it is not weak (otherwise the direct, refined estimate stays).
     min_flow_coverage: float = 0.05
+    # A step whose motion moves more than this fraction of frame a's object points into frame b's free space
+    # (ditto_core.free_space: in front of surfaces frame b sees behind them by more than free_space_tolerance
+    # metres, outside b's object and hand masks grown by 3 px) is contradicted by the depth: it is flagged weak,
+    # so it is re-estimated through the intermediate frames (or with the hand) and replaced when that is not
+    # weak. A consistent but false flow match of a small untextured object moved fast (a sponge lifted 10 cm
+    # between sampled frames) leaves 16-28 % of its points there; correct steps leave none with the GT masks
+    # (70 rendered demos). None = no check.
+    max_free_space_violation: float | None = 0.05
+    free_space_tolerance: float = 0.01
     # An object showing fewer pixels than this (hidden in the hand) is tracked together with the hand mask
     # of the same frame (the grasping hand moves rigidly with the object between t_start and t_stop), with a
     # warning; 0 disables this.
@@ -182,6 +191,12 @@ class ExtractConfig:
             raise InvalidConfig(f"refine_hand_gate_pixels must be >= 6, got {self.refine_hand_gate_pixels!r}")
         if self.flow_coarse_above is not None and self.flow_coarse_above < 0:
             raise InvalidConfig(f"flow_coarse_above must be None or >= 0 pixels, got {self.flow_coarse_above!r}")
+        if self.max_free_space_violation is not None and not 0.0 <= self.max_free_space_violation <= 1.0:
+            raise InvalidConfig(
+                f"max_free_space_violation must be None or in [0, 1], got {self.max_free_space_violation!r}"
+            )
+        if not self.free_space_tolerance >= 0:
+            raise InvalidConfig(f"free_space_tolerance must be >= 0 metres, got {self.free_space_tolerance!r}")
         if int(self.max_upscale) != self.max_upscale or self.max_upscale < 1:
             raise InvalidConfig(f"max_upscale must be an integer >= 1, got {self.max_upscale!r}")
 

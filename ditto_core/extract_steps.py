@@ -24,6 +24,7 @@ from ditto_core.documents import StepMetrics
 from ditto_core.errors import TrackingFailed
 from ditto_core.extract_config import ExtractConfig
 from ditto_core.extract_refine import refine_step
+from ditto_core.free_space import free_space_violation
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.rigid import refine_icp
 from ditto_core.sampling import tracking_mask
@@ -178,10 +179,33 @@ class StepTracker:
                 src, _ = lift_depth(da, K, mask_a)
                 dst, _ = lift_depth(db, K, icp_pair.mask_b)
                 M = refine_icp(src, dst, M, max_distance=cfg.icp_max_distance).T_b_a
+        violation = self.free_space(da, mask_a, M, db, pair.mask_b, fb)
+        if cfg.max_free_space_violation is not None and violation > cfg.max_free_space_violation:
+            weak = True
         metrics = StepMetrics(
-            correspondences=n_corr, inliers=fit.num_inliers, inlier_ratio=ratio, rmse=fit.rmse, weak=weak
+            correspondences=n_corr,
+            inliers=fit.num_inliers,
+            inlier_ratio=ratio,
+            rmse=fit.rmse,
+            weak=weak,
+            free_space=violation,
         )
         return Tracked((M, metrics), proxied, sparse=sparse, disputed=disputed)
+
+    def free_space(
+        self, da: np.ndarray, mask_a: np.ndarray, M: np.ndarray, db: np.ndarray, mask_b: np.ndarray | None, fb: int
+    ) -> float:
+        """The fraction of ``mask_a``'s points that ``M`` moves into frame ``fb``'s free space, outside its tracked
+        region ``mask_b`` and hand mask (:func:`free_space_violation`; 0.0 without ``mask_b`` or with the check
+        off); its time is counted in ``timings["fit"]``."""
+        if self.cfg.max_free_space_violation is None or mask_b is None:
+            return 0.0
+        t = time.perf_counter()
+        hand = self.recording.mask(MaskKind.HAND, fb)
+        allowed = mask_b if hand is None else (mask_b | hand)
+        v = free_space_violation(da, mask_a, M, db, allowed, self.K, tolerance=self.cfg.free_space_tolerance)
+        self.timings["fit"] += time.perf_counter() - t
+        return v
 
     def middle(self, fa: int, fb: int) -> tuple[int | None, bool]:
         """An intermediate frame with an object mask, as close to the middle as possible (None: none), and whether
@@ -221,6 +245,7 @@ class StepTracker:
             rmse=max(s1.rmse, s2.rmse),
             weak=s1.weak or s2.weak,
             via=[*s1.via, g, *s2.via],
+            free_space=max(s1.free_space, s2.free_space),
         )
         direct = res.estimate
         if isinstance(direct, str) or not sub.weak or (direct[1].weak and sub.inlier_ratio > direct[1].inlier_ratio):

@@ -198,10 +198,16 @@ def accept_step(
     if st.via:
         warnings.append(f"step {k} (frames {fa} -> {fb}) was tracked through frames {st.via}")
     if st.weak:
+        contradicted = cfg.max_free_space_violation is not None and st.free_space > cfg.max_free_space_violation
+        why = (
+            f"it moves {st.free_space:.0%} of the object's points in front of surfaces frame {fb} sees behind them "
+            f"(at most {cfg.max_free_space_violation:.0%})"
+            if contradicted
+            else f"{st.inliers} inliers of {st.correspondences} (ratio {st.inlier_ratio:.2f}; "
+            f"minimum {cfg.min_inliers} and {cfg.min_inlier_ratio:.2f})"
+        )
         warnings.append(
-            f"step {k} (frames {fa} -> {fb}) is weak: {st.inliers} inliers of {st.correspondences} "
-            f"(ratio {st.inlier_ratio:.2f}; minimum {cfg.min_inliers} and {cfg.min_inlier_ratio:.2f}); "
-            f"check the object masks there or mark frame {fb} bad"
+            f"step {k} (frames {fa} -> {fb}) is weak: {why}; check the object masks there or mark frame {fb} bad"
         )
     return M, st
 
