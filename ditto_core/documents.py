@@ -63,7 +63,7 @@ class StepMetrics(BaseModel):
         "frame b's depth (free_space above the configured maximum)"
     )
     free_space: float = Field(
-        0.0,
+        default=0.0,
         description="fraction of the object's points (frame a) that the motion moves in front of surfaces frame b "
         "sees behind them, outside its object and hand masks (ditto_core.free_space); 0 for no evidence",
     )

@@ -81,7 +81,7 @@ def free_space_violation(
     # allowed_b grown by `dilation` px, on the box of the landing pixels only (the same values there)
     x0, x1 = max(int(u.min()) - dilation, 0), min(int(u.max()) + dilation + 1, W)
     y0, y1 = max(int(v.min()) - dilation, 0), min(int(v.max()) + dilation + 1, H)
-    allowed = np.asarray(allowed_b[y0:y1, x0:x1], dtype=np.uint8)
+    allowed: np.ndarray = np.asarray(allowed_b[y0:y1, x0:x1], dtype=np.uint8)
     if dilation > 0:
         kernel = np.ones((2 * dilation + 1, 2 * dilation + 1), np.uint8)
         allowed = cv2.dilate(allowed, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
