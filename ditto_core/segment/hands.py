@@ -18,7 +18,6 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ditto_core.camera import mask_bounds, valid_depth
 from ditto_core.segment.frame_arrays import depth_squared, depth_valid
 
 __all__ = [
@@ -61,12 +60,7 @@ class HandConfig:
     # mask's size and with min_area skin-coloured px, is still that hand (an arm that ends inside the view once
     # the hand moved in; 0: off)
     follow_fraction: float = 0.5
-    object_margin: int = 7  # px dilation of the tracked object removed from the fallback ...
-    # ... except pixels this far (m) in front of every tracked-object pixel within the margin (the hand or arm
-    # passing over an object: its outline next to the object is hand, not the object's moved edge); 0: off.
-    # Off by default: with main's 043a4ce..cabde36 segmentation, 1-2 cm lose test_cli's synthetic secondary
-    # (none instead of the tray); 2 cm measured on the benchmark before those (docs/segmentation.md, session 5)
-    margin_in_front: float = 0.0
+    object_margin: int = 7  # px dilation of the tracked object removed from the fallback (its moved edge)
 
 
 @dataclass(frozen=True)
@@ -213,12 +207,12 @@ class HandDetector:
                     hull &= keep | ~vd  # invalid depth inside the hull: keep (fingers often lose depth)
                 mask |= hull
             if rgb0 is not None and depth0 is not None:  # the forearm: changed regions attached to the hand
-                ch = change_mask(rgb, depth, rgb0, depth0, cfg) & ~object_margin(obj, depth, cfg)
+                ch = change_mask(rgb, depth, rgb0, depth0, cfg) & ~object_margin(obj, cfg)
                 mask |= _regions_touching(ch, mask)
             return HandResult(mask=mask & ~obj, source=HandSource.MEDIAPIPE, landmarks=lms)
         if rgb0 is None or depth0 is None:
             return HandResult(mask=np.zeros(shape, dtype=bool), source=HandSource.NONE, landmarks=lms)
-        ch = change_mask(rgb, depth, rgb0, depth0, cfg) & ~object_margin(obj, depth, cfg)
+        ch = change_mask(rgb, depth, rgb0, depth0, cfg) & ~object_margin(obj, cfg)
         mask = self._fallback_regions(ch, rgb, previous)
         src = HandSource.FALLBACK if mask.any() else HandSource.NONE
         return HandResult(mask=mask, source=src, landmarks=lms)
@@ -260,28 +254,10 @@ def warm_up_detector(config: HandConfig | None = None, shape: tuple[int, int] = 
         det.landmarks(np.zeros((*shape, 3), dtype=np.uint8))
 
 
-def object_margin(obj: np.ndarray, depth: np.ndarray, cfg: HandConfig) -> np.ndarray:
-    """(H, W) bool pixels kept out of the changed regions of the hand: ``obj`` dilated by ``cfg.object_margin`` px,
-    less the pixels with depth lying more than ``cfg.margin_in_front`` m in front of every valid-depth ``obj``
-    pixel within that margin (fingers and the arm above an object, not its edge; a moved object's edge lies at
-    its own depth). ``obj`` (H, W) bool tracked objects; ``depth`` (H, W) metres, NaN/0 invalid."""
-    r = int(cfg.object_margin)
-    near = _dilate(obj, r)
-    box = mask_bounds(near)
-    if box is None or cfg.margin_in_front <= 0:
-        return near
-    x0, y0, x1, y1 = box
-    d = np.asarray(depth[y0:y1, x0:x1], dtype=np.float32)
-    vd = valid_depth(d)
-    far = np.float32(1e6)
-    z_obj = np.where(obj[y0:y1, x0:x1] & vd, d, far)
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    z_min = cv2.erode(z_obj, k, borderType=cv2.BORDER_CONSTANT, borderValue=float(far))  # nearest object depth
-    with np.errstate(invalid="ignore"):
-        front = vd & (z_min < far) & (d < z_min - cfg.margin_in_front)
-    out = near.copy()
-    out[y0:y1, x0:x1] &= ~front
-    return out
+def object_margin(obj: np.ndarray, cfg: HandConfig) -> np.ndarray:
+    """(H, W) bool pixels kept out of the changed regions of the hand: ``obj`` (H, W) bool tracked objects
+    dilated by ``cfg.object_margin`` px (a moved object's own edge also came closer than in frame 0)."""
+    return _dilate(obj, int(cfg.object_margin))
 
 
 def _dilate(mask: np.ndarray, r: int) -> np.ndarray:

@@ -44,23 +44,14 @@ def test_hull_mask_covers_landmarks_and_skin_range() -> None:
     assert skin_mask(skin).all() and not skin_mask(blue).any()
 
 
-def test_object_margin_spares_the_arm_in_front_of_the_object() -> None:
-    """The margin kept out of the hand's changed regions around a tracked object: the object's own depth and
-    behind stay out, pixels clearly in front of it (an arm passing over it) and far from it are free."""
-    depth = np.full((60, 80), 0.70)
+def test_object_margin_is_the_dilated_object() -> None:
+    """The margin kept out of the hand's changed regions: the tracked object dilated by ``object_margin`` px."""
     obj = np.zeros((60, 80), dtype=bool)
-    obj[20:40, 20:40] = True  # the object's surface at 0.70 m
-    depth[10:50, 42:44] = 0.65  # an arm 5 cm in front, 2-3 px right of the object
-    depth[10:50, 16:18] = 0.695  # the object's moved edge 2-3 px left of it, at its depth
-    depth[25, 45] = np.nan  # no depth: stays in the margin
-    m = object_margin(obj, depth, HandConfig(object_margin=7, margin_in_front=0.02))
-    assert m[20:40, 20:40].all()  # the object itself
-    assert not m[20:40, 42:44].any()  # the arm in front: not margin
-    assert m[20:40, 16:18].all() and m[25, 45]  # the moved edge and the depth-less pixel: margin
-    assert not m[0:5].any()  # beyond 7 px
-    # off: the plain dilation
-    plain = object_margin(obj, depth, HandConfig(object_margin=7, margin_in_front=0.0))
-    assert plain[20:40, 42:44].all() and plain.sum() > m.sum()
+    obj[20:40, 20:40] = True
+    m = object_margin(obj, HandConfig(object_margin=7))
+    assert m[13:47, 30].all() and m[30, 13:47].all()  # 7 px on each side
+    assert not m[12, 30] and not m[30, 47] and not m[0:5].any()
+    assert (object_margin(obj, HandConfig(object_margin=0)) == obj).all()
 
 
 def test_fallback_keeps_the_hand_of_the_previous_frame_inside_the_view() -> None:
