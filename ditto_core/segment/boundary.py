@@ -1,4 +1,5 @@
-"""The object mask's boundary: the thin band the hand mask and the depth sensor take from it.
+"""The object mask's boundary: the thin band the hand mask and the depth sensor take from it, and the
+fingers the hand mask leaves on the object.
 
 Two kinds of object pixels sit on the object's outline and are lost by the depth-based re-fit:
 
@@ -12,6 +13,10 @@ Two kinds of object pixels sit on the object's outline and are lost by the depth
   those whose colour is at least as likely under the object's colours as under the hand's and the
   background's (the frame-0 image outside the object), so the dropout ring's other half (the table,
   the container behind it) stays out.
+
+The other way, :func:`fingers_in_front`: fingers lying on the object that the hand mask left out (the depth/
+motion fallback removes the tracked object from its changed regions, fingers on it included) lie in front of the
+object's rendered surface and reach the hand mask; their shaded edges share a textured object's colours.
 """
 
 from __future__ import annotations
@@ -22,8 +27,9 @@ import numpy as np
 from ditto_core.camera import mask_bounds
 from ditto_core.segment.colors import ColorModel, color_veto
 from ditto_core.segment.frame_arrays import depth_valid
+from ditto_core.segment.track import dilate_mask, in_front, touching
 
-__all__ = ["hand_band", "fill_dropouts"]
+__all__ = ["hand_band", "fill_dropouts", "fingers_in_front"]
 
 
 def _ring(mask: np.ndarray, r: int) -> np.ndarray:
@@ -103,3 +109,38 @@ def fill_dropouts(
     out = mask.copy()
     out[sl] = m
     return out
+
+
+def fingers_in_front(
+    sil: np.ndarray,
+    zbuf: np.ndarray,
+    depth: np.ndarray,
+    rgb: np.ndarray,
+    obj: np.ndarray,
+    hand: np.ndarray,
+    obj_colors: ColorModel,
+    hand_colors: ColorModel,
+    *,
+    depth_margin: float = 0.006,
+    reach: int = 6,
+    ratio: float = 4.0,
+    reach_ratio: float = 16.0,
+) -> np.ndarray:
+    """(H, W) bool pixels of ``obj`` that are fingers: more than ``depth_margin`` m (+ 0.01 m per m^2) in front of
+    the object's rendered surface (``sil``, ``zbuf``: :func:`~ditto_core.segment.propagate.render_points`) and
+
+    - within ``reach`` px of ``hand``, unless ``reach_ratio`` times likelier under ``obj_colors`` than under
+      ``hand_colors`` (the object itself where the lagging track renders it behind its measured surface: a ball
+      carried in the fist; a finger's shaded side next to a wooden cube is 2-8x likelier under the cube's colours);
+    - or farther, in an 8-connected blob of such pixels that comes within ``reach`` px of ``hand``, unless ``ratio``
+      times likelier under ``obj_colors``: a whole finger, not only its first ``reach`` px (the fallback hand mask
+      stops where the tracked object began, so a finger over the object reaches the hand mask only at its root).
+
+    ``depth`` (H, W) metres (NaN/0 invalid), ``rgb`` (H, W, 3) uint8, ``obj`` / ``hand`` (H, W) bool masks of the
+    frame.
+    """
+    front = in_front(sil, zbuf, depth, obj, depth_margin)
+    near = dilate_mask(hand, reach)
+    close = front & near & ~color_veto(rgb, front & near, hand_colors, obj_colors, reach_ratio)
+    front &= ~color_veto(rgb, front, hand_colors, obj_colors, ratio)
+    return close | touching(front, near)

@@ -51,8 +51,13 @@ class SegmentConfig:
     # an object mask smaller than this fraction of its last good one, behind the hand, is "hidden in the hand"
     hidden_fraction: float = 0.15
     reclaim_radius: int = 25  # px: object-coloured hand-mask blobs this close to the object are object
-    finger_margin: int = 6  # px: object pixels this close to the hand mask ...
-    finger_depth: float = 0.006  # m: ... and this far in front of the object's rendered surface are the hand
+    # object pixels finger_depth m in front of the object's rendered surface within finger_margin px of the hand
+    # mask are the hand unless finger_reach_ratio times likelier under the object's colours than the hand's, and so
+    # are the blobs of such pixels reaching there unless finger_color_ratio times (boundary.fingers_in_front)
+    finger_margin: int = 6
+    finger_depth: float = 0.006
+    finger_color_ratio: float = 4.0
+    finger_reach_ratio: float = 16.0
     reclaim_tolerance: float = 0.005  # m: hand-mask pixels this close to the object's rendered surface are object
     hidden_behind_hand: float = 0.5  # ... when the hand covers this fraction of the moved last mask
     # holes of at most this many px enclosed by the object mask are object (per-pixel veto pinholes; 0 keeps them)

@@ -33,7 +33,7 @@ from ditto_core.segment.articulated import (
     split_parts,
     static_while_moving,
 )
-from ditto_core.segment.boundary import fill_dropouts, hand_band
+from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, hand_band
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector, warm_up_detector
 from ditto_core.segment.prompts import Prompt, check_prompts, refine_mask
@@ -265,9 +265,23 @@ def segment_recording(
                 # (a ball showing between the fingers of the fist that carries it: the hand-carried track lags)
                 near = dilate_mask(sil | om, cfg.reclaim_radius)
                 reclaim |= color_reclaim(rgb_t, hm & near & ~om, obj.colors, hand_colors)
-                # ... the other way: object pixels next to the hand that lie clearly in front of the rendered
-                # surface are fingers (their shaded edges have the colours of a textured object)
-                vetoed |= in_front(sil, zb, depth, om & dilate_mask(hm, cfg.finger_margin), cfg.finger_depth)
+                # ... the other way: object pixels clearly in front of the rendered surface next to the hand, and
+                # the blobs they reach, are fingers unless clearly of the object's colours (whole fingers the
+                # fallback hand mask left on the object; their shaded edges have the colours of a textured object)
+                vetoed |= fingers_in_front(
+                    sil,
+                    zb,
+                    depth,
+                    rgb_t,
+                    om & ~vetoed,
+                    hm,
+                    obj.colors,
+                    hand_colors,
+                    depth_margin=cfg.finger_depth,
+                    reach=cfg.finger_margin,
+                    ratio=cfg.finger_color_ratio,
+                    reach_ratio=cfg.finger_reach_ratio,
+                )
                 om = (om & ~vetoed) | reclaim
                 # vetoed pixels are hand only where they join the hand; elsewhere (hand-like colours of a wooden
                 # base next to the object) they are just not the object

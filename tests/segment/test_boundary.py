@@ -1,10 +1,11 @@
-"""The object mask's outline: object-coloured pixels of the hand's band, depth dropouts filled by colour."""
+"""The object mask's outline: object-coloured pixels of the hand's band, depth dropouts filled by colour, fingers
+in front of the rendered surface."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ditto_core.segment.boundary import fill_dropouts, hand_band
+from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, hand_band
 from ditto_core.segment.propagate import ColorModel
 
 SKIN = (222, 173, 143)
@@ -73,3 +74,38 @@ def test_fill_dropouts_takes_the_object_side_of_the_ring() -> None:
     assert not fill_dropouts(mask, rgb, depth, ball, [skin, table], exclude=ex)[:, 17:].any()
     full = fill_dropouts(mask, rgb, np.full_like(depth, 0.8), ball, [table])
     assert (full == mask).all()
+
+
+def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object() -> None:
+    """A cube (rows 10-50, cols 10-70) rendered at 0.70 m; a finger 2 cm in front of it from the hand mask (rows
+    0-9) down to row 44; a ball-coloured patch in front (the lagging track) touching the hand; a skin-coloured
+    bump in front that does not reach the hand."""
+    rgb = np.zeros((60, 80, 3), np.uint8)
+    rgb[:] = TABLE
+    rgb[10:50, 10:70] = BALL
+    sil = np.zeros((60, 80), bool)
+    sil[10:50, 10:70] = True
+    zbuf = np.where(sil, 0.70, np.inf).astype(np.float32)
+    depth = np.full((60, 80), 0.9, np.float32)
+    depth[10:50, 10:70] = 0.70
+    rgb[0:45, 30:36] = SKIN
+    depth[0:45, 30:36] = 0.68  # the finger
+    depth[10:30, 50:60] = 0.68  # the ball itself in front of its (lagging) render, touching the hand mask
+    rgb[35:45, 14:20] = SKIN
+    depth[35:45, 14:20] = 0.68  # away from the hand
+    hand = np.zeros((60, 80), bool)
+    hand[0:10, 28:62] = True  # the fallback hand mask: the finger's root and the fist above the ball
+    obj = sil & ~hand
+    ball, skin = _model(BALL, 0), _model(SKIN, 1)
+    got = fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin)
+    assert got[10:45, 30:36].all()  # the whole finger, not only its first 6 px next to the hand mask
+    assert not got[10:30, 50:60].any()  # clearly object-coloured: the object
+    assert not got[35:45, 14:20].any()  # in front, skin-coloured, but not reaching the hand
+    assert not (got & ~obj).any() and not got[:, 40:50].any()  # only object pixels in front of the surface
+    # the reach: a gap of more than `reach` px between the hand mask and the finger leaves it
+    far = hand.copy()
+    far[3:10] = False
+    assert not fingers_in_front(sil, zbuf, depth, rgb, obj, far, ball, skin, reach=6)[10:45, 30:36].any()
+    assert fingers_in_front(sil, zbuf, depth, rgb, obj, far, ball, skin, reach=8)[10:45, 30:36].all()
+    # within the depth margin (2 cm in front, margin 2.5 cm): on the surface, not a finger
+    assert not fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin, depth_margin=0.025).any()
