@@ -33,7 +33,7 @@ from ditto_core.segment.articulated import (
     split_parts,
     static_while_moving,
 )
-from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, hand_band
+from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, grow_into_hand, hand_band
 from ditto_core.segment.config import SegmentConfig
 from ditto_core.segment.hands import HandDetector, warm_up_detector
 from ditto_core.segment.prompts import Prompt, check_prompts, refine_mask
@@ -233,7 +233,7 @@ def segment_recording(
         hm = hand_mask(t)
         heights = table0.heights if t == 0 else video.heights_cache.get(t)
         heights = plane_heights(depth, K, plane) if heights is None else heights
-        sec_vis = None
+        sec_vis = sec_all = None
         if t == 0:
             om = obj.mask0 & ~hm
             sm = (sec.mask0 & ~om & ~hm) if sec is not None and sec.source != "last-frame" else None
@@ -242,7 +242,8 @@ def segment_recording(
         else:
             if sec is not None and sec.source != "last-frame":
                 sil, zb = render_points(sec.points_at(t), K, cfg.propagate.splat_close)
-                sec_vis = visible_mask(sil, zb, depth, hm, cfg.propagate)
+                sec_all = visible_mask(sil, zb, depth, None, cfg.propagate)  # the hand's pixels on it too
+                sec_vis = sec_all & ~hm
             other = sec_vis
             if carcass is not None:
                 carc = static_mask(carcass, depth, hm, cfg)
@@ -292,6 +293,16 @@ def segment_recording(
                     rgb_t, om, hm, obj.colors, hand_colors, exclude=in_front(sil, zb, depth, hm, cfg.finger_depth)
                 )
                 om, hm = om | band, hm & ~band
+                # object faces frame 0 did not show (a tilted cup's end face) swallowed by the hand mask: depth-
+                # continuous with the object and not clearly hand-coloured, never the static scenery the hand
+                # covers (its depth is frame 0's), the secondary's surface, or fingers in front of the object
+                with np.errstate(invalid="ignore"):
+                    same = np.abs(depth - cached.depth(0)) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth)
+                keep_out = in_front(sil, zb, depth, hm, cfg.finger_depth) | ~above_table(heights, depth, cfg) | same
+                if sec_all is not None:
+                    keep_out |= sec_all
+                grown = grow_into_hand(om, hm, rgb_t, depth, obj.colors, hand_colors, cfg.propagate, exclude=keep_out)
+                om, hm = om | grown, hm & ~grown
                 # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
                 # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees); after the
                 # release anywhere connected to it (a dropped ball falls away from where its track let go)

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, hand_band
-from ditto_core.segment.propagate import ColorModel
+from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, grow_into_hand, hand_band
+from ditto_core.segment.propagate import ColorModel, PropagateConfig
 
 SKIN = (222, 173, 143)
 BALL = (190, 210, 40)
 TABLE = (120, 80, 50)
+FACE = (70, 92, 119)  # a cup's end face: a blue-grey shade the frame-0 colours (BLUE) lack
+BLUE = (50, 111, 176)
+DOOR = (40, 70, 50)  # a dark green door
 
 
 def _model(color: tuple[int, int, int], seed: int) -> ColorModel:
@@ -79,7 +82,7 @@ def test_fill_dropouts_takes_the_object_side_of_the_ring() -> None:
 def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object() -> None:
     """A cube (rows 10-50, cols 10-70) rendered at 0.70 m; a finger 2 cm in front of it from the hand mask (rows
     0-9) down to row 44; a ball-coloured patch in front (the lagging track) touching the hand; a skin-coloured
-    bump in front that does not reach the hand."""
+    bump in front that does not reach the hand; a dark, not skin-coloured surface in front reaching the hand."""
     rgb = np.zeros((60, 80, 3), np.uint8)
     rgb[:] = TABLE
     rgb[10:50, 10:70] = BALL
@@ -93,6 +96,8 @@ def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object()
     depth[10:30, 50:60] = 0.68  # the ball itself in front of its (lagging) render, touching the hand mask
     rgb[35:45, 14:20] = SKIN
     depth[35:45, 14:20] = 0.68  # away from the hand
+    rgb[10:40, 64:68] = DOOR
+    depth[10:40, 64:68] = 0.66  # a dark surface in front (a lagging door), neither skin nor in the colour models
     hand = np.zeros((60, 80), bool)
     hand[0:10, 28:62] = True  # the fallback hand mask: the finger's root and the fist above the ball
     obj = sil & ~hand
@@ -101,11 +106,53 @@ def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object()
     assert got[10:45, 30:36].all()  # the whole finger, not only its first 6 px next to the hand mask
     assert not got[10:30, 50:60].any()  # clearly object-coloured: the object
     assert not got[35:45, 14:20].any()  # in front, skin-coloured, but not reaching the hand
+    assert got[10:12, 64:66].all()  # the dark surface: within 6 px of the hand and not clearly object-coloured ...
+    assert not got[17:40, 64:68].any()  # ... but not skin: it does not extend the blob
     assert not (got & ~obj).any() and not got[:, 40:50].any()  # only object pixels in front of the surface
     # the reach: a gap of more than `reach` px between the hand mask and the finger leaves it
     far = hand.copy()
     far[3:10] = False
     assert not fingers_in_front(sil, zbuf, depth, rgb, obj, far, ball, skin, reach=6)[10:45, 30:36].any()
     assert fingers_in_front(sil, zbuf, depth, rgb, obj, far, ball, skin, reach=8)[10:45, 30:36].all()
-    # within the depth margin (2 cm in front, margin 2.5 cm): on the surface, not a finger
-    assert not fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin, depth_margin=0.025).any()
+    # within the depth margin (2 and 4 cm in front, margin 4.5 cm): on the surface, not a finger
+    assert not fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin, depth_margin=0.045).any()
+
+
+def test_grow_into_hand_takes_the_depth_continuous_unseen_face_not_the_fingers() -> None:
+    """A cup (cols 10-30) whose end face (cols 30-40, a colour neither model has) lies in the hand mask, and a
+    finger (cols 40-50) on it: the face is depth-continuous with the cup mask, the finger is skin."""
+    rgb = np.zeros((50, 60, 3), np.uint8)
+    rgb[:] = TABLE
+    rgb[10:40, 10:30] = BLUE
+    rgb[10:40, 30:40] = FACE
+    rgb[5:45, 40:50] = SKIN
+    depth = np.full((50, 60), 0.9, np.float32)
+    depth[10:40, 10:40] = 0.6 + 0.001 * np.arange(30, dtype=np.float32)[None, :]  # one smooth surface
+    depth[5:45, 40:50] = 0.63  # the finger on the face's edge: depth-continuous with it
+    obj = np.zeros((50, 60), bool)
+    obj[10:40, 10:30] = True
+    hand = np.zeros_like(obj)
+    hand[3:47, 30:52] = True  # the dilated hull over the face and the finger
+    blue, skin = _model(BLUE, 0), _model(SKIN, 1)
+    cfg = PropagateConfig(grow_radius=12)
+    got = grow_into_hand(obj, hand, rgb, depth, blue, skin, cfg)
+    assert got[11:39, 30:40].all()  # the face, 10 px deep into the hand mask (its rows 10, 39: the table's edge)
+    assert not got[:, 40:].any()  # the finger is clearly skin: stays hand
+    assert not (got & ~hand).any()  # only hand-mask pixels are given
+    # a depth edge (the face 5 cm behind the cup's rim) stops the growth
+    stepped = depth.copy()
+    stepped[10:40, 30:40] += 0.05
+    assert not grow_into_hand(obj, hand, rgb, stepped, blue, skin, cfg)[10:40, 30:40].any()
+    # excluded pixels (static scenery, fingers in front of the surface) are never given, nor what lies past them
+    ex = np.zeros_like(obj)
+    ex[:, 30:32] = True
+    assert not grow_into_hand(obj, hand, rgb, depth, blue, skin, cfg, exclude=ex).any()
+    # a thin strip of an ambiguous shade along the outline (a finger's shaded underside, 2 px) is not a face
+    thin = hand.copy()
+    thin[:, 32:] = False
+    assert not grow_into_hand(obj, thin, rgb, depth, blue, skin, cfg).any()
+    assert grow_into_hand(obj, thin, rgb, depth, blue, skin, cfg, min_area=0).sum() == 0  # the opening drops it
+    # a face of the hand's own shade (clearly hand-coloured) is not taken; empty models: nothing
+    face = _model(FACE, 2)
+    assert not grow_into_hand(obj, hand, rgb, depth, blue, face, cfg)[10:40, 30:40].any()
+    assert not grow_into_hand(obj, hand, rgb, depth, ColorModel(), skin, cfg).any()
