@@ -6,6 +6,10 @@ Writes go to a temporary file in ``<root>/.tmp`` first and are moved into place 
 by :meth:`BlobStore.sweep_tmp`). Identical content is stored once; storing content that already exists
 touches the blob (its mtime becomes the time of that write), so a blob's age is the time since it was
 last written, the age guard of :func:`storage.gc.sweep_orphans`.
+
+Writers in flight claim the digests they store or reuse (:mod:`storage.claims`, done by :class:`NewBlobs`) and
+every deletion of a blob rows might want goes through :meth:`BlobStore.delete_unreferenced`, which re-checks
+under the store lock that no live writer claimed it and no committed row references it.
 """
 
 from __future__ import annotations
@@ -17,15 +21,19 @@ import stat
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import BinaryIO
+
+from storage.claims import Claim, StoreLock, live_claims
 
 __all__ = ["BlobStore", "BlobNotFound", "ChecksumMismatch", "NewBlobs"]
 
 _SHA_RE = re.compile(r"^[0-9a-f]{64}$")
 _CHUNK = 1 << 20
+
+References = Callable[[set[str]], set[str]]  # digests -> those that committed rows reference
 
 
 class BlobNotFound(KeyError):
@@ -44,6 +52,12 @@ class BlobStore:
         self.fsync = fsync
         self.tmp_dir = self.root / ".tmp"
         self.tmp_dir.mkdir(parents=True, exist_ok=True)
+        self.claims_dir = self.root / ".claims"
+        self.claims_dir.mkdir(exist_ok=True)
+        self.lock = StoreLock(self.root / ".lock")
+        # Which digests committed rows reference; set by storage.db.Database(blobs=...). Without it nothing is
+        # deleted by delete_unreferenced (the orphan sweep, which asks the database itself, removes them later).
+        self.references: References | None = None
 
     # -- naming ---------------------------------------------------------------------------------
     def path(self, sha: str) -> Path:
@@ -68,7 +82,9 @@ class BlobStore:
             return p.is_file()
         return p.is_file()
 
-    def _commit(self, tmp: Path, sha: str) -> tuple[str, bool]:
+    def _commit(self, tmp: Path, sha: str, claim: Claim | None = None) -> tuple[str, bool]:
+        if claim is not None:  # before the existence check: a deleter either saw the claim or finished before
+            claim.add(sha)
         if self._touch(sha):
             tmp.unlink(missing_ok=True)
             return sha, False
@@ -99,14 +115,21 @@ class BlobStore:
             raise
         return tmp
 
-    def put_bytes(self, data: bytes) -> tuple[str, bool]:
-        """Store ``data``; returns ``(sha, created)`` (``created`` is False when it already existed)."""
+    def claim(self) -> Claim:
+        """A new, empty set of claims for one writer (see :mod:`storage.claims`)."""
+        return Claim(self.claims_dir, self.lock)
+
+    def put_bytes(self, data: bytes, *, claim: Claim | None = None) -> tuple[str, bool]:
+        """Store ``data``; returns ``(sha, created)`` (``created`` is False when it already existed). With
+        ``claim`` the digest is claimed first (a writer whose rows will reference the blob must claim it)."""
         sha = hashlib.sha256(data).hexdigest()
+        if claim is not None:
+            claim.add(sha)
         if self._touch(sha):
             return sha, False
         return self._commit(self._write_tmp((data,)), sha)
 
-    def put_stream(self, src: BinaryIO) -> tuple[str, bool]:
+    def put_stream(self, src: BinaryIO, *, claim: Claim | None = None) -> tuple[str, bool]:
         """Store everything read from ``src`` (streamed in 1 MiB chunks, hashed on the way)."""
         h = hashlib.sha256()
 
@@ -116,12 +139,12 @@ class BlobStore:
                 yield chunk
 
         tmp = self._write_tmp(chunks())
-        return self._commit(tmp, h.hexdigest())
+        return self._commit(tmp, h.hexdigest(), claim)
 
-    def put_file(self, path: str | Path) -> tuple[str, bool]:
+    def put_file(self, path: str | Path, *, claim: Claim | None = None) -> tuple[str, bool]:
         """Store a copy of the file at ``path``."""
         with open(path, "rb") as f:
-            return self.put_stream(f)
+            return self.put_stream(f, claim=claim)
 
     # -- reading --------------------------------------------------------------------------------
     def read(self, sha: str) -> bytes:
@@ -146,8 +169,33 @@ class BlobStore:
             raise ChecksumMismatch(f"blob {sha} hashes to {h.hexdigest()}")
 
     # -- deleting -------------------------------------------------------------------------------
+    @contextmanager
+    def deleting(self, *, exclude: Claim | None = None) -> Iterator[set[str]]:
+        """Hold the store lock exclusively for a check-and-delete; yields the digests live writers (other than
+        ``exclude``) claim. Ask the database only inside the block (after the claims were read), delete only
+        blobs neither claimed nor referenced, and keep the block short: writers adding a claim wait for it."""
+        with self.lock.exclusive():
+            yield live_claims(self.claims_dir, exclude=exclude)
+
+    def delete_unreferenced(
+        self, shas: Iterable[str], *, exclude: Claim | None = None, references: References | None = None
+    ) -> int:
+        """Delete those of ``shas`` that no live writer claims (but ``exclude``) and no committed row references
+        (``references``, default :attr:`references`), checked under the store lock; how many were removed.
+        Without a way to ask the database nothing is deleted (the orphan sweep removes real orphans later)."""
+        refs = references if references is not None else self.references
+        cand = {s for s in shas if s}
+        if not cand or refs is None:
+            return 0
+        with self.deleting(exclude=exclude) as claimed:
+            cand -= claimed
+            if cand:
+                cand -= refs(cand)
+            return sum(self.delete(s) for s in sorted(cand))
+
     def delete(self, sha: str) -> bool:
-        """Remove blob ``sha``; returns whether it existed. Empty fan-out directories are removed."""
+        """Remove blob ``sha``; returns whether it existed. Empty fan-out directories are removed. Unguarded:
+        for blobs nothing can reference (use :meth:`delete_unreferenced` otherwise)."""
         p = self.path(sha)
         try:
             p.unlink()
@@ -235,39 +283,63 @@ class BlobStore:
 
 
 class NewBlobs:
-    """The blobs one write puts into ``store``: :meth:`put` stores bytes and remembers the blobs it created
-    (not those that already existed, which other rows may reference); :meth:`discard` deletes exactly those,
-    so a write that fails leaves the store as it was. ``put`` may be called from several threads."""
+    """The blobs one write puts into ``store``: :meth:`put` claims and stores bytes and remembers the blobs it
+    created (not those that already existed, which other rows may reference); :meth:`discard` deletes those of
+    them that no other writer claims and no committed row references, so a write that fails leaves the store as
+    it was without taking a blob from a concurrent write that reused it. The claims last until :meth:`release`
+    (or :meth:`discard`): call it after the rows that reference these blobs are committed (:meth:`committing`).
+    ``references`` (default ``store.references``) asks the database which digests rows reference. ``put`` may
+    be called from several threads."""
 
-    def __init__(self, store: BlobStore) -> None:
+    def __init__(self, store: BlobStore, *, references: References | None = None) -> None:
         self.store = store
         self.created: list[str] = []
+        self.claim = store.claim()
+        self._references = references
+        self._mutex = threading.Lock()
 
     def put(self, data: bytes) -> str:
         """Store ``data``; its digest."""
-        sha, created = self.store.put_bytes(data)
+        sha, created = self.store.put_bytes(data, claim=self.claim)
         if created:
-            self.created.append(sha)
+            with self._mutex:
+                self.created.append(sha)
         return sha
 
     def put_file(self, path: str | Path) -> str:
         """Store a copy of the file at ``path``; its digest."""
-        sha, created = self.store.put_file(path)
+        sha, created = self.store.put_file(path, claim=self.claim)
         if created:
-            self.created.append(sha)
+            with self._mutex:
+                self.created.append(sha)
         return sha
 
+    def release(self) -> None:
+        """Drop this write's claims: its rows are committed (they now keep the blobs)."""
+        self.claim.release()
+
     def discard(self) -> None:
-        """Delete the blobs this write created."""
-        for sha in self.created:
-            self.store.delete(sha)
-        self.created.clear()
+        """Delete the blobs this write created that nobody else claims or references, then drop the claims."""
+        try:
+            self.store.delete_unreferenced(self.created, exclude=self.claim, references=self._references)
+        finally:
+            self.created.clear()
+            self.claim.release()
 
     @contextmanager
     def discarded_on_error(self) -> Iterator[None]:
-        """Run the block; when it raises, :meth:`discard` first, then the error goes on."""
+        """Run the block; when it raises, :meth:`discard` first, then the error goes on (claims are kept when it
+        succeeds: the rows are still to be committed)."""
         try:
             yield
         except BaseException:
             self.discard()
             raise
+
+    @contextmanager
+    def committing(self) -> Iterator[None]:
+        """Run the block that commits the rows referencing these blobs: when it raises, :meth:`discard`, else
+        :meth:`release` once it has committed."""
+        with self.discarded_on_error():
+            yield
+        self.release()

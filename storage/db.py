@@ -77,6 +77,8 @@ class Database:
     def __init__(self, url: str, *, blobs: BlobStore | None = None, echo: bool = False) -> None:
         self.url = url
         self.blobs = blobs
+        if blobs is not None:  # its guarded deletions ask this database which blobs rows reference
+            blobs.references = self.referenced_blobs
         self.engine = make_engine(url, echo=echo)
         self.is_sqlite = self.engine.url.get_backend_name() == "sqlite"
         write_bind = self.engine.execution_options(sqlite_begin="IMMEDIATE") if self.is_sqlite else self.engine
@@ -99,11 +101,8 @@ class Database:
                 log.exception("after-commit callback failed")
         shas = session.info.pop("gc", None)
         if shas and self.blobs is not None:
-            from storage.gc import delete_unreferenced
-
-            try:
-                with self.read() as s:
-                    delete_unreferenced(s, self.blobs, shas)
+            try:  # under the store lock: a blob a writer in flight has claimed, or a row references, is kept
+                self.blobs.delete_unreferenced(shas, references=self.referenced_blobs)
             except Exception:  # GC is best effort; a leftover blob is harmless
                 log.exception("blob garbage collection failed")
 
@@ -114,6 +113,13 @@ class Database:
 
     def migrate(self) -> None:
         migrate(self.engine)
+
+    def referenced_blobs(self, shas: set[str]) -> set[str]:
+        """Those of ``shas`` that some committed row references, read in a new transaction (a fresh snapshot)."""
+        from storage.gc import referenced
+
+        with self.read() as s:
+            return referenced(s, shas)
 
     def fetch_one(self, sql: str, params: Mapping[str, Any]) -> tuple[Any, ...] | None:
         """The first row of one read-only statement (``:name`` parameters), or None: for hot read paths.

@@ -43,11 +43,10 @@ def referenced(session: Session, shas: Iterable[str]) -> set[str]:
     return found
 
 
-def delete_unreferenced(session: Session, blobs: BlobStore, shas: Iterable[str]) -> int:
-    """Delete those of ``shas`` that are unreferenced; returns how many blobs were removed."""
-    cand = {s for s in shas if s}
-    keep = referenced(session, cand)
-    return sum(blobs.delete(s) for s in cand - keep)
+def delete_unreferenced(db: Database, blobs: BlobStore, shas: Iterable[str]) -> int:
+    """Delete those of ``shas`` that no row of ``db`` references and no writer in flight claims, checked under the
+    store lock (:meth:`BlobStore.delete_unreferenced`); returns how many blobs were removed."""
+    return blobs.delete_unreferenced(shas, references=db.referenced_blobs)
 
 
 def schedule_gc(session: Session, shas: Iterable[str]) -> None:
@@ -97,7 +96,9 @@ def sweep_orphans(
     The age guard keeps a write in progress: an import stores its blobs before it inserts the rows that reference
     them, and storing content that already exists touches that blob (:meth:`BlobStore.put_bytes`); so a blob
     without a row is only removed when nothing has written it for ``older_than_s``, and a write racing with the
-    removal is caught by :meth:`BlobStore.delete_if_stale`. 0 turns the guard off (only when nothing writes).
+    removal is caught by :meth:`BlobStore.delete_if_stale`. Beyond the age guard, a blob a live writer has claimed
+    (:mod:`storage.claims`) is kept whatever its age, and the candidates are checked against the database again
+    under the store lock, after the claims were read. 0 turns the age guard off.
     With ``dry_run`` nothing is deleted and ``removed`` lists what would be.
     """
     if not older_than_s >= 0:
@@ -114,12 +115,22 @@ def sweep_orphans(
     with db.read() as s:
         keep = referenced(s, old)
     out.referenced = len(keep)
-    for sha in sorted(old.keys() - keep):
-        size = old[sha] if dry_run else blobs.delete_if_stale(sha, older_than_s)
-        if size is None:
-            out.fresh += 1
-        else:
-            out.removed.append(Removed(blobs.path(sha), size, "blob"))
+    cand = sorted(old.keys() - keep)
+    for start in range(0, len(cand), 500):  # the store lock is held per chunk: writers wait only that long
+        chunk = cand[start : start + 500]
+        with blobs.deleting() as claimed:  # a writer in flight (e.g. an import longer than the guard) keeps its own
+            live = [sha for sha in chunk if sha not in claimed]
+            again = db.referenced_blobs(set(live)) if live else set()  # rows committed since the first look
+            out.fresh += len(chunk) - len(live)
+            out.referenced += len(again)
+            for sha in live:
+                if sha in again:
+                    continue
+                size = old[sha] if dry_run else blobs.delete_if_stale(sha, older_than_s)
+                if size is None:
+                    out.fresh += 1
+                else:
+                    out.removed.append(Removed(blobs.path(sha), size, "blob"))
     for p, st in sorted(blobs.iter_tmp()):
         if time.time() - st.st_mtime <= older_than_s:
             out.fresh += 1
@@ -137,7 +148,7 @@ def open_store(blob_dir: str | Path, database_url: str) -> tuple[Database, BlobS
     """The database and blob store to sweep, checked first so that a wrong path or URL cannot look like an empty
     database (which would make every blob an orphan): the blob directory must exist, a SQLite database file
     must exist, and the database must be reachable and hold the tables that reference blobs. Nothing is created
-    (but the store's ``.tmp``) or migrated.
+    (but the store's ``.tmp``, ``.claims`` and ``.lock``) or migrated.
 
     Raises:
         StoreUnavailable: any of these checks fails (the message names the path, or the URL without password).

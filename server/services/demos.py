@@ -249,6 +249,7 @@ def put_mask(
     arr = media.decode_mask(data, (demo.height, demo.width))
     new = NewBlobs(blobs)
     sha = new.put(media.encode_mask(arr))
+    Database.on_commit(session, new.release)  # the claim holds until the request's transaction commits
     with new.discarded_on_error():
         m = session.scalar(select(Mask).where(Mask.frame_id == fr.id, Mask.kind == k.value))
         old = None

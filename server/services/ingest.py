@@ -64,8 +64,9 @@ class EncodedRecording:
 
     @contextmanager
     def inserting(self, db: Database) -> Iterator[Session]:
-        """One write transaction for this recording's rows; if it fails, the blobs it created are removed."""
-        with self.blobs.discarded_on_error(), db.write() as s:
+        """One write transaction for this recording's rows; if it fails, the blobs it created are removed (those
+        no concurrent write reused); once it committed, the claims on the blobs are dropped."""
+        with self.blobs.committing(), db.write() as s:
             yield s
 
 

@@ -202,7 +202,7 @@ def write_masks(
         if demo is None:
             raise DittoError(f"demo {demo_id} was deleted while segmenting")
         shape = (demo.height, demo.width)
-    with new.discarded_on_error():
+    with new.committing():
         for kind, frames in masks.items():
             k = MaskKind(kind)
             for i, m in frames.items():
@@ -401,7 +401,7 @@ def run_task(*, ctx: WorkerContext, job_id: int, params: dict[str, Any], progres
             vp = vp if vp.is_absolute() else out_dir / vp
             if vp.is_file():
                 video_sha = new.put_file(vp)
-        with new.discarded_on_error(), ctx.db.write() as s:
+        with new.committing(), ctx.db.write() as s:
             run = Run(
                 warp_id=warp_id,
                 success=bool(data.get("success", False)),

@@ -25,9 +25,10 @@ from storage.models import Demo, Frame, LiveScene, Mask, MaskSource
 def _stores(tmp_path: Path) -> tuple[Settings, Database, BlobStore]:
     settings = Settings(data_dir=tmp_path / "data", sample_demo=False, viewer=False, blob_fsync=False)
     settings.data_dir.mkdir(parents=True)
-    db = Database(settings.resolved_database_url)
+    blobs = BlobStore(settings.blob_dir, fsync=False)
+    db = Database(settings.resolved_database_url, blobs=blobs)  # as the server wires them: discards ask the db
     db.migrate()
-    return settings, db, BlobStore(settings.blob_dir, fsync=False)
+    return settings, db, blobs
 
 
 def _recording() -> Recording:

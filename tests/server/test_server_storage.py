@@ -82,14 +82,14 @@ def test_gc_deletes_only_unreferenced_blobs_after_commit(tmp_path: Path) -> None
         s.add(Frame(demo_id=d.id, index=0, rgb_sha=keep, depth_sha=keep, thumb_sha=keep))
     with db.read() as s:
         assert referenced(s, [keep, drop]) == {keep}
-        assert delete_unreferenced(s, store, [keep, drop]) == 1
+    assert delete_unreferenced(db, store, [keep, drop]) == 1
     assert set(store.iter_shas()) == {keep}
 
 
 def test_new_blobs_discard_only_what_they_created(tmp_path: Path) -> None:
     store = BlobStore(tmp_path / "b", fsync=False)
     shared, _ = store.put_bytes(b"referenced by an earlier row")
-    new = NewBlobs(store)
+    new = NewBlobs(store, references=lambda shas: set())  # no row references anything
     with pytest.raises(RuntimeError, match="write failed"), new.discarded_on_error():
         assert new.put(b"referenced by an earlier row") == shared  # existed: not this write's
         fresh = new.put(b"this write's blob")
