@@ -15,6 +15,7 @@ under the store lock that no live writer claimed it and no committed row referen
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import re
 import stat
@@ -30,6 +31,7 @@ from storage.claims import Claim, StoreLock, live_claims
 
 __all__ = ["BlobStore", "BlobNotFound", "ChecksumMismatch", "NewBlobs"]
 
+log = logging.getLogger(__name__)
 _SHA_RE = re.compile(r"^[0-9a-f]{64}$")
 _CHUNK = 1 << 20
 
@@ -319,9 +321,13 @@ class NewBlobs:
         self.claim.release()
 
     def discard(self) -> None:
-        """Delete the blobs this write created that nobody else claims or references, then drop the claims."""
+        """Delete the blobs this write created that nobody else claims or references, then drop the claims. Best
+        effort: when the database cannot be asked the blobs stay (orphans for the sweep) and the error is logged,
+        so the write's own error is the one that propagates."""
         try:
             self.store.delete_unreferenced(self.created, exclude=self.claim, references=self._references)
+        except Exception:
+            log.exception("could not discard %d new blob(s); the orphan sweep will", len(self.created))
         finally:
             self.created.clear()
             self.claim.release()

@@ -108,6 +108,15 @@ def _child(data_dir: str, role: str, ready: Any, go: Any, done: Any) -> None:
     done.set()
 
 
+def _claim_and_die(data_dir: str, ready: Any) -> None:
+    """Store a blob through a writer, then hang until killed (a worker process killed mid-import)."""
+    _settings_, _db, blobs = _open(Path(data_dir))
+    new = NewBlobs(blobs)
+    (Path(data_dir) / "doomed.sha").write_text(new.put(b"stored by a writer that gets killed"))
+    ready.set()
+    time.sleep(_STEP_S)
+
+
 def _start(tmp_path: Path, role: str) -> tuple[Any, Any, Any, Any]:
     ready, go, done = _CTX.Event(), _CTX.Event(), _CTX.Event()
     p = _CTX.Process(target=_child, args=(str(tmp_path / "data"), role, ready, go, done), daemon=True)
@@ -177,13 +186,17 @@ def test_a_killed_writers_claims_lapse_and_a_live_writers_claims_outlast_the_swe
     res = sweep_orphans(db, blobs, older_than_s=3600)
     assert res.removed == [] and blobs.exists(sha)  # claimed by a live writer: kept despite its age
     assert blobs.delete_unreferenced([sha]) == 0
-    # a writer that died without releasing: its claim file stays, its lock goes with the process (here: the fd)
-    dead = NewBlobs(blobs)
-    other = dead.put(b"stored by a writer that was killed")
-    claim_file = dead.claim.path
-    assert claim_file is not None and claim_file.exists()
-    dead.claim._close()  # what the kernel does when the process dies
-    assert blobs.delete_unreferenced([other]) == 1 and not claim_file.exists()  # stale claim removed too
+    # a writer killed before its commit: its claim file stays, its lock goes with the process
+    ready = _CTX.Event()
+    p = _CTX.Process(target=_claim_and_die, args=(str(tmp_path / "data"), ready), daemon=True)
+    p.start()
+    _wait(ready, "the doomed writer claimed its blob")
+    p.kill()
+    p.join(_STEP_S)
+    other = (tmp_path / "data" / "doomed.sha").read_text()
+    stale = [f for f in blobs.claims_dir.iterdir() if f != live.claim.path]
+    assert len(stale) == 1 and other in stale[0].read_text()
+    assert blobs.delete_unreferenced([other]) == 1 and not stale[0].exists()  # stale claim lapsed and removed
     live.release()
     assert list(blobs.claims_dir.iterdir()) == []
     assert blobs.delete_unreferenced([sha]) == 1

@@ -99,3 +99,19 @@ def test_new_blobs_discard_only_what_they_created(tmp_path: Path) -> None:
     with new.discarded_on_error():  # a write that succeeds keeps its blobs
         kept = new.put(b"kept")
     assert set(store.iter_shas()) == {shared, kept}
+
+
+def test_a_discard_that_cannot_ask_the_database_keeps_the_blobs_and_the_writes_error(tmp_path: Path) -> None:
+    store = BlobStore(tmp_path / "b", fsync=False)
+
+    def db_down(shas: set[str]) -> set[str]:
+        raise ConnectionError("database unreachable")
+
+    new = NewBlobs(store, references=db_down)
+    with pytest.raises(RuntimeError, match="write failed"), new.discarded_on_error():
+        sha = new.put(b"new blob")
+        raise RuntimeError("write failed")
+    assert store.exists(sha)  # an orphan for the sweep, never a blob deleted unchecked
+    assert list(store.claims_dir.iterdir()) == []  # the claims are dropped all the same
+    assert NewBlobs(store).store.delete_unreferenced([sha]) == 0  # without a database nothing is deleted
+    assert store.exists(sha)
