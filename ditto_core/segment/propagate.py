@@ -60,6 +60,7 @@ class PropagateConfig:
     ransac_threshold: float = 0.006  # m, rigid-fit inlier distance
     ransac_iterations: int = 64
     two_motion_fraction: float = 0.2  # a touched segment splits into static + moving parts of at least this share
+    prior_threshold: float = 0.012  # m: a moving correspondence agrees with the part's previous step (split_static)
     static_flow: float = 0.15  # px: an object whose flow is this small (90th percentile) did not move
     min_inliers: int = 25  # fewer: the object keeps its previous pose for this step
     # a plain step's RANSAC consensus must hold this share of the correspondences, else the flow does not
@@ -232,6 +233,7 @@ def track_step(
     *,
     check: tuple[np.ndarray, np.ndarray] | None = None,
     prefer_moving: bool = False,
+    prior: np.ndarray | None = None,
 ) -> RigidStep:
     """Rigid motion of the object visible in ``mask_a`` from frame a to frame b (flow + depth + RANSAC).
 
@@ -240,6 +242,9 @@ def track_step(
     ``prefer_moving``: the segment is touched by the hand; when its correspondences hold two rigid
     motions, a static part and a moving one (the carcass and the pulled drawer of one frame-0
     segment), follow the moving part: the manipulated object is what moves (:func:`split_static`).
+    ``prior``: with ``prefer_moving``, the part's previous step ((4, 4), frame a-1 -> a) when it was moving:
+    a moving part that has become a minority of the correspondences (a door turning edge-on) is still
+    followed where enough of them agree with that step (:func:`split_static`).
     """
     A, B, mag = correspondences_3d(flow, depth_a, depth_b, mask_a, K, cfg, rng)
     if A.shape[0] < cfg.min_inliers:
@@ -247,7 +252,7 @@ def track_step(
     if check is None and mag < cfg.static_flow:
         return RigidStep(np.eye(4), int(A.shape[0]), True)  # at rest: skip the fit (and its noise)
     if prefer_moving and check is None:
-        moving = split_static(A, B, cfg, rng)
+        moving = split_static(A, B, cfg, rng, prior=prior)
         if moving is not None:
             return moving
     T, inl = fit_rigid(A, B, threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
@@ -261,26 +266,64 @@ def track_step(
     return RigidStep(T, n_in, True)
 
 
-def split_static(A: np.ndarray, B: np.ndarray, cfg: PropagateConfig, rng: np.random.Generator) -> RigidStep | None:
+def split_static(
+    A: np.ndarray,
+    B: np.ndarray,
+    cfg: PropagateConfig,
+    rng: np.random.Generator,
+    *,
+    prior: np.ndarray | None = None,
+) -> RigidStep | None:
     """The moving part's rigid step when correspondences ``A -> B`` ((N, 3) metres) hold a static part too.
 
     Two-motion segmentation with one hypothesis known: the identity explains the static part (it
     stays within ``ransac_threshold``); RANSAC on the rest finds the moving part. Returned only when
     both parts hold at least ``two_motion_fraction`` of the correspondences and the moving part's
     motion is larger than the fit threshold; None otherwise (one rigid object).
+
+    ``prior`` ((4, 4), the moving part's previous step): when the static part is there but the moving
+    part has become a minority (a door turning edge-on shows a strip, the carcass all of its inside),
+    the moving part is the non-static correspondences that agree with the prior within
+    ``prior_threshold`` (a constant-velocity prediction: for a hinge, the same rotation about the same
+    axis), at least ``min_inliers`` of them; its step is refitted on them (:func:`_follow_prior`).
     """
     n = A.shape[0]
     need = max(cfg.min_inliers, int(cfg.two_motion_fraction * n))
     still = np.linalg.norm(B - A, axis=1) < cfg.ransac_threshold
-    if int(still.sum()) < need or int((~still).sum()) < need:
+    if int(still.sum()) < need:
         return None
-    T, inl = fit_rigid(A[~still], B[~still], threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
-    if int(inl.sum()) < need:
+    if int((~still).sum()) >= need:
+        T, inl = fit_rigid(
+            A[~still], B[~still], threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng
+        )
+        if int(inl.sum()) >= need:
+            Am = A[~still][inl]
+            if float(np.median(np.linalg.norm(Am @ T[:3, :3].T + T[:3, 3] - Am, axis=1))) >= cfg.ransac_threshold:
+                return RigidStep(T, int(inl.sum()), True)
+    if prior is None:
         return None
-    Am = A[~still][inl]
-    if float(np.median(np.linalg.norm(Am @ T[:3, :3].T + T[:3, 3] - Am, axis=1))) < cfg.ransac_threshold:
+    return _follow_prior(A[~still], B[~still], prior, cfg)
+
+
+def _follow_prior(A: np.ndarray, B: np.ndarray, prior: np.ndarray, cfg: PropagateConfig) -> RigidStep | None:
+    """The moving part's step from the (M, 3) moving correspondences that agree with ``prior`` (4, 4).
+
+    Those within ``prior_threshold`` of the prediction, at least ``min_inliers``; the least-squares refit
+    on them replaces the prior only when it explains at least as many of them within ``ransac_threshold``
+    (a strip of points constrains a rotation about itself poorly: then the prediction is the better step).
+    """
+    if A.shape[0] < cfg.min_inliers:
         return None
-    return RigidStep(T, int(inl.sum()), True)
+    res = np.linalg.norm(A @ prior[:3, :3].T + prior[:3, 3] - B, axis=1)
+    sel = res < cfg.prior_threshold
+    if int(sel.sum()) < cfg.min_inliers:
+        return None
+    T = _kabsch(A[sel][None], B[sel][None])[0]
+    res_T = np.linalg.norm(A[sel] @ T[:3, :3].T + T[:3, 3] - B[sel], axis=1)
+    n_T, n_p = int((res_T < cfg.ransac_threshold).sum()), int((res[sel] < cfg.ransac_threshold).sum())
+    if n_T >= n_p:
+        return RigidStep(T, int(sel.sum()), True)
+    return RigidStep(prior.copy(), int(sel.sum()), True)
 
 
 def render_points(points: np.ndarray, K: Intrinsics, close: int = 5) -> tuple[np.ndarray, np.ndarray]:

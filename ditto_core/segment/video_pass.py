@@ -106,7 +106,10 @@ def track_video(
         for tr in tracks:
             assert tr.vis is not None
             touched = bool(tr.hand_distance) and np.nan_to_num(tr.hand_distance[-1], nan=np.inf) < cfg.contact_distance
-            step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng, prefer_moving=touched)
+            prior = None
+            if touched and len(tr.poses) >= 2 and np.nan_to_num(tr.speed[-1]) > cfg.coast_min_speed:
+                prior = tr.poses[-1] @ np.linalg.inv(tr.poses[-2])  # the part's last step (constant velocity)
+            step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng, prefer_moving=touched, prior=prior)
             if step.inliers < cfg.carry_min_inliers and held(tr, prev_hand, cfg):
                 # the hand hides the object: it moves with the hand that holds it (paper: "hand occlusions")
                 last_sil = tr.sil if tr.sil is not None else tr.vis
