@@ -50,6 +50,34 @@ def test_split_static_follows_the_moving_part() -> None:
     assert split_static(A, C, cfg, rng) is None
 
 
+def test_split_static_follows_a_minority_part_that_keeps_its_velocity() -> None:
+    """A door turning edge-on: 40 of 600 correspondences are the door's strip, the rest the carcass's inside."""
+    rng = np.random.default_rng(1)
+    cfg = PropagateConfig()
+    A = rng.uniform(-0.2, 0.2, size=(600, 3)) + [0, 0, 0.8]
+    hinge = np.eye(4)
+    hinge[:3, 3] = [-0.2, 0.0, 0.8]
+    M = hinge @ _rot_y(0.06) @ np.linalg.inv(hinge)  # 3.4 deg about a vertical hinge
+    A[:40] = [-0.2, 0, 0.8] + np.stack([rng.uniform(0.3, 0.4, 40), rng.uniform(-0.2, 0.2, 40), np.zeros(40)], axis=1)
+    B = A.copy()
+    B[:40] = A[:40] @ M[:3, :3].T + M[:3, 3]
+    B += rng.normal(scale=0.001, size=B.shape)
+    # the moving part is under two_motion_fraction: without the prior the static carcass wins
+    assert split_static(A, B, cfg, rng) is None
+    prior = hinge @ _rot_y(0.065) @ np.linalg.inv(hinge)  # the previous step: a little faster
+    step = split_static(A, B, cfg, rng, prior=prior)
+    assert step is not None and step.ok and step.inliers >= 35
+    moved = A[:40] @ step.T[:3, :3].T + step.T[:3, 3]
+    assert np.max(np.linalg.norm(moved - B[:40], axis=1)) < 0.006
+    # a minority moving some other way (a hand fringe, a part that stopped while something else moves) is no door
+    C = A.copy()
+    C[:40] += [0.0, 0.03, 0.0]
+    assert split_static(A, C, cfg, rng, prior=prior) is None
+    # no static part at all: one rigid object, the prior is not used
+    D = A @ M[:3, :3].T + M[:3, 3]
+    assert split_static(A, D, cfg, rng, prior=prior) is None
+
+
 def _flush_drawer_wall() -> tuple[np.ndarray, np.ndarray]:
     """A wall at 1 m seen head-on, every pixel lifted: (H*W, 3) points and the (H*W,) drawer-front mask
     (pixels 50 < u < 110, 40 < v < 80, flush with the wall at frame 0)."""
