@@ -58,6 +58,7 @@ class SegmentConfig:
     finger_depth: float = 0.006
     finger_color_ratio: float = 4.0
     finger_reach_ratio: float = 16.0
+    reveal_slab: float = 0.05  # m: a part's other side lies at most this far in front of its back-facing model
     reclaim_tolerance: float = 0.005  # m: hand-mask pixels this close to the object's rendered surface are object
     hidden_behind_hand: float = 0.5  # ... when the hand covers this fraction of the moved last mask
     # holes of at most this many px enclosed by the object mask are object (per-pixel veto pinholes; 0 keeps them)

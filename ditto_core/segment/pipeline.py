@@ -50,6 +50,7 @@ from ditto_core.segment.propagate import (
     visible_mask,
 )
 from ditto_core.segment.report import FrameReport, SegmentationReport, SegmentationResult
+from ditto_core.segment.revealed import point_normals, reveal_back_side
 from ditto_core.segment.secondary import SecondaryPick, pick_secondary
 from ditto_core.segment.tabletop import plane_heights, segment_tabletop
 from ditto_core.segment.timing import estimate_time_steps
@@ -226,6 +227,7 @@ def segment_recording(
     frames: list[FrameReport] = []
     good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
     hidden: list[int] = []
+    normals = point_normals(obj.model)  # (N, 3) frame-0 normals of the object's model (reveal_back_side)
     inside = StaticInside(obj.mask0.shape)  # pixels seen static while the part moved (the carcass's inside)
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
@@ -248,7 +250,28 @@ def segment_recording(
             if carcass is not None:
                 carc = static_mask(carcass, depth, hm, cfg)
                 other = carc if other is None else other | carc
-            sil, zb = render_points(obj.points_at(t), K, cfg.propagate.splat_close)
+            pts_t = obj.points_at(t)
+            sil, zb = render_points(pts_t, K, cfg.propagate.splat_close)
+            # the part's other side where its frame-0 surface has turned away (a door swung past edge-on): on the
+            # back-facing model (a thin part) even under the hand mask (the fallback's changed region swallows
+            # the revealed face, whose colours the object model never saw), in front of it within a part's
+            # thickness elsewhere
+            rev_on, rev_front = reveal_back_side(
+                pts_t,
+                normals @ obj.poses[t][:3, :3].T,
+                zb,
+                depth,
+                K,
+                close=cfg.propagate.splat_close,
+                on_tolerance=cfg.reclaim_tolerance,
+                tolerance=cfg.propagate.depth_tolerance,
+                slab=cfg.reveal_slab,
+            )
+            if other is not None:
+                rev_on, rev_front = rev_on & ~other, rev_front & ~other
+            rev_front &= ~hm
+            if rev_front.any():
+                sil, zb = sil | rev_front, np.where(rev_front, depth, zb).astype(np.float32)
             om = object_mask(obj, t, depth, heights, hm, other, K, cfg, rendered=(sil, zb))
             if obj.colors.total and hand_colors.total:
                 rgb_t = cached.rgb(t)
@@ -266,6 +289,7 @@ def segment_recording(
                 # (a ball showing between the fingers of the fist that carries it: the hand-carried track lags)
                 near = dilate_mask(sil | om, cfg.reclaim_radius)
                 reclaim |= color_reclaim(rgb_t, hm & near & ~om, obj.colors, hand_colors)
+                reclaim |= rev_on  # neither vetoed for colour (the hand model may hold the revealed face)
                 # ... the other way: object pixels clearly in front of the rendered surface next to the hand, and
                 # the blobs they reach, are fingers unless clearly of the object's colours (whole fingers the
                 # fallback hand mask left on the object; their shaded edges have the colours of a textured object)
