@@ -227,7 +227,8 @@ def segment_recording(
     frames: list[FrameReport] = []
     good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
     hidden: list[int] = []
-    normals = point_normals(obj.model)  # (N, 3) frame-0 normals of the object's model (reveal_back_side)
+    # (N, 3) frame-0 normals of an articulated part's model (reveal_back_side)
+    normals = point_normals(obj.model) if carcass is not None else np.zeros((0, 3))
     inside = StaticInside(obj.mask0.shape)  # pixels seen static while the part moved (the carcass's inside)
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
@@ -252,21 +253,23 @@ def segment_recording(
                 other = carc if other is None else other | carc
             pts_t = obj.points_at(t)
             sil, zb = render_points(pts_t, K, cfg.propagate.splat_close)
-            # the part's other side where its frame-0 surface has turned away (a door swung past edge-on): on the
-            # back-facing model (a thin part) even under the hand mask (the fallback's changed region swallows
+            # an articulated part's other side where its frame-0 surface has turned away (a door past edge-on): on
+            # the back-facing model (a thin part) even under the hand mask (the fallback's changed region swallows
             # the revealed face, whose colours the object model never saw), in front of it within a part's
             # thickness elsewhere
-            rev_on, rev_front = reveal_back_side(
-                pts_t,
-                normals @ obj.poses[t][:3, :3].T,
-                zb,
-                depth,
-                K,
-                close=cfg.propagate.splat_close,
-                on_tolerance=cfg.reclaim_tolerance,
-                tolerance=cfg.propagate.depth_tolerance,
-                slab=cfg.reveal_slab,
-            )
+            rev_on, rev_front = np.zeros(depth.shape, dtype=bool), np.zeros(depth.shape, dtype=bool)
+            if carcass is not None:  # a thin part about a joint; a solid's far side is no face to take
+                rev_on, rev_front = reveal_back_side(
+                    pts_t,
+                    normals @ obj.poses[t][:3, :3].T,
+                    zb,
+                    depth,
+                    K,
+                    close=cfg.propagate.splat_close,
+                    on_tolerance=cfg.reclaim_tolerance,
+                    tolerance=cfg.propagate.depth_tolerance,
+                    slab=cfg.reveal_slab,
+                )
             if other is not None:
                 rev_on, rev_front = rev_on & ~other, rev_front & ~other
             rev_front &= ~hm
