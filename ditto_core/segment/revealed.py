@@ -45,6 +45,7 @@ def reveal_back_side(
     on_tolerance: float,
     tolerance: float,
     slab: float,
+    min_back: float = 0.5,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixels showing the other side of a part whose modelled surface faces away from the camera.
 
@@ -58,18 +59,20 @@ def reveal_back_side(
             part, a door's other face a few mm away).
         tolerance: metres (+ 0.02 m per m^2), the rendered depth test's; ``slab``: metres, how far in front
             of the back-facing surface the other side of a thick part may lie (longer along a grazing ray).
+        min_back: the share of the model's points that must face away (the frame-0 surface has turned away,
+            not a few points with noisy normals at an edge or a handle, which would move the outline).
 
     Returns:
         (on, front), (H, W) bool each, where a back-facing model point is the nearest rendered one and the
         depth is valid: ``on`` within ``on_tolerance`` of it, ``front`` in front of it by more than
-        ``tolerance`` and less than ``slab``. Both empty when no model point faces away.
+        ``tolerance`` and less than ``slab``. Both empty when less than ``min_back`` of the model faces away.
     """
     from ditto_core.segment.propagate import render_points
 
     h, w = depth.shape
     empty = np.zeros((h, w), dtype=bool)
     back = np.einsum("ij,ij->i", normals_t, points_t) > 0
-    if not back.any():
+    if not back.any() or float(back.mean()) < min_back:
         return empty, empty
     sil_b, zb_b = render_points(points_t[back], K, close)
     vd = valid_depth(depth)

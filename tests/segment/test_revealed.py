@@ -53,3 +53,9 @@ def test_the_other_side_is_revealed_only_where_the_model_faces_away() -> None:
         hand = np.where(sil, zb - 0.2, np.nan)  # something 20 cm in front (an arm) is no side of the part
         on, front = reveal_back_side(Q, nq, zb, hand, K, **kw)
         assert not on.any() and not front.any()
+    # a few points with flipped normals (an edge, a handle) on a plate still facing the camera reveal nothing
+    flipped = n.copy()
+    flipped[::10] *= -1
+    sil, zb = render_points(P, K, 5)
+    on, front = reveal_back_side(P, flipped, zb, np.where(sil, zb - 0.003, np.nan), K, **kw)
+    assert not on.any() and not front.any()
