@@ -70,9 +70,10 @@ class ExtractConfig:
     # metres, outside b's object and hand masks grown by 3 px) is contradicted by the depth: it is flagged weak,
     # so it is re-estimated through the intermediate frames (or with the hand) and replaced when that is not
     # weak. A consistent but false flow match of a small untextured object moved fast (a sponge lifted 10 cm
-    # between sampled frames) leaves 16-28 % of its points there; correct steps leave none with the GT masks
-    # (70 rendered demos). None = no check.
-    max_free_space_violation: float | None = 0.05
+    # between sampled frames) leaves 4-28 % of its points there (4.4 %: a re-tracked half-step of sponge_tray
+    # demo 0 of `ditto bench make --seed 23`); correct steps leave none with the GT masks (90 rendered demos,
+    # seeds 0, 11 and 23). None = no check.
+    max_free_space_violation: float | None = 0.02
     free_space_tolerance: float = 0.01
     # An object showing fewer pixels than this (hidden in the hand) is tracked together with the hand mask
     # of the same frame (the grasping hand moves rigidly with the object between t_start and t_stop), with a
