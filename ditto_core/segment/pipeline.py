@@ -316,16 +316,15 @@ def segment_recording(
                 hm = (hm | touching(vetoed, hm)) & ~reclaim
                 # the dilated hand hull overlaps the object's outline by a few px: object-coloured pixels there
                 # are object, except fingers lying in front of its rendered surface
-                band = hand_band(
-                    rgb_t, om, hm, obj.colors, hand_colors, exclude=in_front(sil, zb, depth, hm, cfg.finger_depth)
-                )
+                fingers = in_front(sil, zb, depth, hm, cfg.finger_depth)  # never in the band: hm loses none of them
+                band = hand_band(rgb_t, om, hm, obj.colors, hand_colors, exclude=fingers)
                 om, hm = om | band, hm & ~band
                 # object faces frame 0 did not show (a tilted cup's end face) swallowed by the hand mask: depth-
                 # continuous with the object and not clearly hand-coloured, never the static scenery the hand
                 # covers (its depth is frame 0's), the secondary's surface, or fingers in front of the object
                 with np.errstate(invalid="ignore"):
                     same = np.abs(depth - cached.depth(0)) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth)
-                keep_out = in_front(sil, zb, depth, hm, cfg.finger_depth) | ~above_table(heights, depth, cfg) | same
+                keep_out = fingers | ~above_table(heights, depth, cfg) | same
                 if sec_all is not None:
                     keep_out |= sec_all
                 grown = grow_into_hand(om, hm, rgb_t, depth, obj.colors, hand_colors, cfg.propagate, exclude=keep_out)
