@@ -69,6 +69,21 @@ class EncodedRecording:
         with self.blobs.committing(), db.write() as s:
             yield s
 
+    def add_rows(self, s: Session, demo_id: int) -> None:
+        """Add the Frame rows of this recording to demo ``demo_id`` and their imported Mask rows (in ``s``)."""
+        frames = [
+            Frame(demo_id=demo_id, index=f.index, rgb_sha=f.rgb_sha, depth_sha=f.depth_sha, thumb_sha=f.thumb_sha)
+            for f in self.frames
+        ]
+        s.add_all(frames)
+        s.flush()
+        now = utcnow()
+        s.add_all(
+            Mask(frame_id=fr.id, kind=k, source=MaskSource.IMPORTED.value, sha=sha, updated_at=now)
+            for fr, f in zip(frames, self.frames, strict=True)
+            for k, sha in f.masks.items()
+        )
+
 
 def encode_recording(
     rec: Recording,
@@ -211,18 +226,7 @@ def import_recording(
         set_row_intrinsics(demo, rec.intrinsics)
         s.add(demo)
         s.flush()
-        frames = [
-            Frame(demo_id=demo.id, index=f.index, rgb_sha=f.rgb_sha, depth_sha=f.depth_sha, thumb_sha=f.thumb_sha)
-            for f in enc.frames
-        ]
-        s.add_all(frames)
-        s.flush()
-        now = utcnow()
-        s.add_all(
-            Mask(frame_id=fr.id, kind=k, source=MaskSource.IMPORTED.value, sha=sha, updated_at=now)
-            for fr, f in zip(frames, enc.frames, strict=True)
-            for k, sha in f.masks.items()
-        )
+        enc.add_rows(s, demo.id)
         demo_id = demo.id
     return demo_id
 

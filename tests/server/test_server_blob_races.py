@@ -69,17 +69,7 @@ def _insert(enc: ingest.EncodedRecording, db: Database) -> int:
         d = Demo(name="b", layout="npz", width=W, height=H, fx=1, fy=1, cx=0, cy=0, num_frames=len(enc.frames))
         s.add(d)
         s.flush()
-        rows = [
-            Frame(demo_id=d.id, index=f.index, rgb_sha=f.rgb_sha, depth_sha=f.depth_sha, thumb_sha=f.thumb_sha)
-            for f in enc.frames
-        ]
-        s.add_all(rows)
-        s.flush()
-        s.add_all(
-            Mask(frame_id=r.id, kind=k, source="imported", sha=sha)
-            for r, f in zip(rows, enc.frames, strict=True)
-            for k, sha in f.masks.items()
-        )
+        enc.add_rows(s, d.id)
         return int(d.id)
 
 
