@@ -18,6 +18,7 @@ import yaml
 from ditto_core.recording import MaskKind, TimeSteps
 from ditto_core.segment.pipeline import SegmentationReport, SegmentConfig, segment_recording
 from ditto_core.segment.prompts import Prompt
+from ditto_core.segment.report import frame_ranges
 from ditto_core.segment.sources import PROTECTED, load_sources, save_sources
 
 __all__ = ["EpisodeSegmentation", "segment_episode", "imported_kinds"]
@@ -150,7 +151,7 @@ def segment_episode(
         if kept_k:
             messages.append(
                 f"kept {len(kept_k)} {kind.value} mask(s) that are imported or edited "
-                f"(frames {_ranges(kept_k)}); use --force to overwrite them"
+                f"(frames {frame_ranges(kept_k)}); use --force to overwrite them"
             )
     ts = result.time_steps
     srcs: dict[str, str] = {**result.report.timing.source, **time_src}
@@ -160,17 +161,3 @@ def segment_episode(
     return EpisodeSegmentation(
         written=written, kept=kept, time_steps=ts, time_sources=srcs, report=result.report, messages=messages
     )
-
-
-def _ranges(frames: Sequence[int]) -> str:
-    """``[0, 1, 2, 5]`` -> ``"0-2, 5"``."""
-    out: list[str] = []
-    fs = sorted(frames)
-    i = 0
-    while i < len(fs):
-        j = i
-        while j + 1 < len(fs) and fs[j + 1] == fs[j] + 1:
-            j += 1
-        out.append(str(fs[i]) if i == j else f"{fs[i]}-{fs[j]}")
-        i = j + 1
-    return ", ".join(out)

@@ -11,7 +11,7 @@ Paper Sec. III-A without Hands23/SAM weights:
 4. ``t_start``/``t_stop`` from contact and motion (:mod:`.timing`).
 5. The secondary object: at ``t_stop``, the segment nearest in 3D to the object (:mod:`.secondary`).
 6. Object and secondary masks for every frame: rendered tracked model, re-fitted to the depth image,
-   minus the hand.
+   its boundary with the hand settled by colour and depth (:mod:`.frame_masks`).
 """
 
 from __future__ import annotations
@@ -20,55 +20,34 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
-import cv2
 import numpy as np
 
-from ditto_core.camera import lift_depth, valid_depth
 from ditto_core.errors import SegmentationFailed
 from ditto_core.recording import MaskKind, Recording
 from ditto_core.segment.articulated import (
-    StaticInside,
     apply_split,
     refine_poses,
     split_parts,
-    static_while_moving,
 )
-from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, grow_into_hand, hand_band
 from ditto_core.segment.config import SegmentConfig
+from ditto_core.segment.frame_masks import FrameMasker, Scene
 from ditto_core.segment.hands import HandDetector, warm_up_detector
 from ditto_core.segment.prompts import Prompt, check_prompts, refine_mask
 from ditto_core.segment.propagate import (
     ColorModel,
-    color_reclaim,
-    color_veto,
-    complete_edges,
-    depth_squared,
-    fill_pinholes,
     freeze_depth,
-    grow_mask,
-    render_points,
-    visible_mask,
 )
-from ditto_core.segment.report import FrameReport, SegmentationReport, SegmentationResult
-from ditto_core.segment.revealed import point_normals, reveal_back_side
+from ditto_core.segment.report import FrameReport, SegmentationReport, SegmentationResult, frame_ranges
 from ditto_core.segment.secondary import SecondaryPick, pick_secondary
-from ditto_core.segment.tabletop import plane_heights, segment_tabletop
+from ditto_core.segment.tabletop import segment_tabletop
 from ditto_core.segment.timing import estimate_time_steps
 from ditto_core.segment.track import (
     Track,
-    above_table,
     choose_object,
     dilate_mask,
     drop_hand_steps,
     grow_to_table,
-    hidden_mask,
-    in_front,
     make_track,
-    object_mask,
-    on_surface,
-    static_mask,
-    subsample,
-    touching,
 )
 from ditto_core.segment.video_pass import track_video
 
@@ -219,218 +198,39 @@ def segment_recording(
     sec = tracks[secondary.index] if secondary.index is not None else None
     sec_distance, secondary_source = secondary.distance, secondary.source
     # 6. masks for every frame
-    masks: dict[MaskKind, dict[int, np.ndarray]] = {k: {} for k in MaskKind}
     # the background's colours (frame 0 outside the object and the hand): depth-less outline pixels of
     # this colour are the other side of the silhouette (fill_dropouts)
     bg_colors = ColorModel()
     bg_colors.add(rgb0, ~dilate_mask(obj.mask0, 2) & ~hand0.mask)
+    scene = Scene(cached, plane, table0.heights, video.heights_cache, hand_mask, hand_colors, bg_colors, ts)
+    masker = FrameMasker(scene, obj, sec, carcass, cfg, rng)
+    masks: dict[MaskKind, dict[int, np.ndarray]] = {k: {} for k in MaskKind}
     frames: list[FrameReport] = []
-    good: tuple[int, np.ndarray, int] | None = None  # last frame with a visible object: (t, points (N, 3), pixels)
     hidden: list[int] = []
-    # (N, 3) frame-0 normals of an articulated part's model (reveal_back_side)
-    normals = point_normals(obj.model) if carcass is not None else np.zeros((0, 3))
-    inside = StaticInside(obj.mask0.shape)  # pixels seen static while the part moved (the carcass's inside)
     for t in range(n):
         report(0.87 + 0.12 * t / n, f"masks frame {t}/{n - 1}")
-        depth = cached.depth(t)
-        hm = hand_mask(t)
-        heights = table0.heights if t == 0 else video.heights_cache.get(t)
-        heights = plane_heights(depth, K, plane) if heights is None else heights
-        sec_vis = sec_all = None
-        if t == 0:
-            om = obj.mask0 & ~hm
-            sm = (sec.mask0 & ~om & ~hm) if sec is not None and sec.source != "last-frame" else None
-            if sec is not None and sm is None:
-                sm = static_mask(sec, depth, hm | om, cfg)
-        else:
-            if sec is not None and sec.source != "last-frame":
-                sil, zb = render_points(sec.points_at(t), K, cfg.propagate.splat_close)
-                sec_all = visible_mask(sil, zb, depth, None, cfg.propagate)  # the hand's pixels on it too
-                sec_vis = sec_all & ~hm
-            other = sec_vis
-            if carcass is not None:
-                carc = static_mask(carcass, depth, hm, cfg)
-                other = carc if other is None else other | carc
-            pts_t = obj.points_at(t)
-            sil, zb = render_points(pts_t, K, cfg.propagate.splat_close)
-            # an articulated part's other side where its frame-0 surface has turned away (a door past edge-on): on
-            # the back-facing model (a thin part) even under the hand mask (the fallback's changed region swallows
-            # the revealed face, whose colours the object model never saw), in front of it within a part's
-            # thickness elsewhere
-            rev_on, rev_front = np.zeros(depth.shape, dtype=bool), np.zeros(depth.shape, dtype=bool)
-            if carcass is not None:  # a thin part about a joint; a solid's far side is no face to take
-                rev_on, rev_front = reveal_back_side(
-                    pts_t,
-                    normals @ obj.poses[t][:3, :3].T,
-                    zb,
-                    depth,
-                    K,
-                    close=cfg.propagate.splat_close,
-                    on_tolerance=cfg.reclaim_tolerance,
-                    tolerance=cfg.propagate.depth_tolerance,
-                    slab=cfg.reveal_slab,
-                )
-            if other is not None:
-                rev_on, rev_front = rev_on & ~other, rev_front & ~other
-            rev_front &= ~hm
-            if rev_front.any():
-                sil, zb = sil | rev_front, np.where(rev_front, depth, zb).astype(np.float32)
-            om = object_mask(obj, t, depth, heights, hm, other, K, cfg, rendered=(sil, zb))
-            if obj.colors.total and hand_colors.total:
-                rgb_t = cached.rgb(t)
-                vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
-                # and the other way round: object-coloured pixels inside the (dilated) hand mask that lie on
-                # the tracked object's rendered surface belong to it (the gaps between the fingers)
-                on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm
-                reclaim = color_veto(rgb_t, on_obj, hand_colors, obj.colors)
-                # ... and pixels of the hand mask lying on the rendered surface within a tight tolerance whose
-                # colour the object has too (a hand-coloured sponge, an arm mask that swallowed a pulled drawer);
-                # fingers lie in front of the surface, and skin on a blue mug is not the mug's colour
-                surf = on_surface(sil, zb, depth, hm, cfg.reclaim_tolerance)
-                reclaim |= surf & ~color_veto(rgb_t, surf, obj.colors, hand_colors)
-                # ... and clearly object-coloured blobs of the hand mask near the object, wherever the track is
-                # (a ball showing between the fingers of the fist that carries it: the hand-carried track lags)
-                near = dilate_mask(sil | om, cfg.reclaim_radius)
-                reclaim |= color_reclaim(rgb_t, hm & near & ~om, obj.colors, hand_colors)
-                reclaim |= rev_on  # neither vetoed for colour (the hand model may hold the revealed face)
-                # ... the other way: object pixels clearly in front of the rendered surface next to the hand, and
-                # the blobs they reach, are fingers unless clearly of the object's colours (whole fingers the
-                # fallback hand mask left on the object; their shaded edges have the colours of a textured object)
-                vetoed |= fingers_in_front(
-                    sil,
-                    zb,
-                    depth,
-                    rgb_t,
-                    om & ~vetoed,
-                    hm,
-                    obj.colors,
-                    hand_colors,
-                    depth_margin=cfg.finger_depth,
-                    reach=cfg.finger_margin,
-                    ratio=cfg.finger_color_ratio,
-                    reach_ratio=cfg.finger_reach_ratio,
-                )
-                om = (om & ~vetoed) | reclaim
-                # vetoed pixels are hand only where they join the hand; elsewhere (hand-like colours of a wooden
-                # base next to the object) they are just not the object
-                hm = (hm | touching(vetoed, hm)) & ~reclaim
-                # the dilated hand hull overlaps the object's outline by a few px: object-coloured pixels there
-                # are object, except fingers lying in front of its rendered surface
-                fingers = in_front(sil, zb, depth, hm, cfg.finger_depth)  # never in the band: hm loses none of them
-                band = hand_band(rgb_t, om, hm, obj.colors, hand_colors, exclude=fingers)
-                om, hm = om | band, hm & ~band
-                # object faces frame 0 did not show (a tilted cup's end face) swallowed by the hand mask: depth-
-                # continuous with the object and not clearly hand-coloured, never the static scenery the hand
-                # covers (its depth is frame 0's), the secondary's surface, or fingers in front of the object
-                with np.errstate(invalid="ignore"):
-                    same = np.abs(depth - cached.depth(0)) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth)
-                keep_out = fingers | ~above_table(heights, depth, cfg) | same
-                if sec_all is not None:
-                    keep_out |= sec_all
-                grown = grow_into_hand(om, hm, rgb_t, depth, obj.colors, hand_colors, cfg.propagate, exclude=keep_out)
-                om, hm = om | grown, hm & ~grown
-                # object-coloured pixels above the table next to the mask that the depth re-fit left out (the
-                # lit rim of a ball emerging from the fist, where the lagging track's depth disagrees); after the
-                # release anywhere connected to it (a dropped ball falls away from where its track let go)
-                # Lower down (the strip of an object resting on a tray's floor below the table test's 12 mm) and
-                # on the secondary's depth (that sponge's side face lies within the tolerances of the tray's floor
-                # behind it), what is clearly the object's colour rather than the secondary's (without one, the
-                # frame-0 background's), away from the hand (a yellow sponge fails the test against the hand)
-                with np.errstate(invalid="ignore"):
-                    free = valid_depth(depth) & (heights > cfg.bottom_height) & (heights < cfg.table.max_height)
-                free &= ~om & ~hm
-                if ts.t_stop is None or t <= ts.t_stop:
-                    free &= near
-                if carcass is not None:
-                    # nor the carcass's inside where it still shows the surface seen static while the part moved
-                    # (a door's revealed inside, of the door's grey rather than the hand's colours, that the colour
-                    # test below leaves: the dark side wall; cabinet_open frame 45)
-                    free &= ~carc & ~inside.still(depth, cfg.parts.depth_tolerance)
-                plain = free & above_table(heights, depth, cfg)
-                if other is not None:
-                    plain &= ~other
-                rec = color_reclaim(rgb_t, plain, obj.colors, hand_colors)
-                low = free & ~plain & ~dilate_mask(hm, cfg.finger_margin)
-                rec |= color_reclaim(rgb_t, low, obj.colors, sec.colors if sec is not None else bg_colors)
-                if carcass is not None:
-                    # and clearly the part's colours rather than the carcass's: the inside a swinging door reveals
-                    # (not in the frame-0 carcass model) has the door's grey rather than the hand's colours
-                    # (cabinet_open frame 45: +13 700 px of the cabinet's inside joined the door)
-                    rec &= color_reclaim(rgb_t, rec, obj.colors, carcass.colors)
-                om |= touching(rec, om)
-                if carcass is not None:
-                    # the part's inside, revealed as it is pulled out (a drawer's walls and floor: not in the frame-0
-                    # model, behind the front's top edge): new surface (not the frame-0 depth) next to the part, never
-                    # seen static while the part moved (the carcass's inside that a swinging door reveals), clearly
-                    # of the part's colours rather than the carcass's and the hand's
-                    depth0 = cached.depth(0)
-                    with np.errstate(invalid="ignore"):
-                        new = ~(np.abs(depth - depth0) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth))
-                    cand = above_table(heights, depth, cfg) & new & ~om & ~hm & ~carc
-                    M = obj.poses[t] @ np.linalg.inv(obj.poses[t - 1])
-                    tol = cfg.parts.depth_tolerance
-                    inside.add(static_while_moving(cand, depth, cached.depth(t - 1), M, K, tol), depth)
-                    cand &= ~inside.seen
-                    rev = color_reclaim(rgb_t, cand, obj.colors, carcass.colors)
-                    rev &= color_reclaim(rgb_t, rev, obj.colors, hand_colors)
-                    # next to it across the edge's dropout ring (no depth along the front's top edge)
-                    om |= touching(rev, dilate_mask(om, cfg.dropout_ring))
-                lost = good is not None and om.sum() < cfg.hidden_fraction * good[2]
-                if lost and ts.t_stop is not None and t > ts.t_stop:
-                    # lost after the release (a dropped ball fell out of where its track let go): the largest
-                    # blob clearly of the object's colours rather than the hand's and the frame-0 background's
-                    with np.errstate(invalid="ignore"):
-                        cand = valid_depth(depth) & (heights > cfg.bottom_height) & ~hm & ~om
-                    blob = color_reclaim(rgb_t, cand, obj.colors, hand_colors)
-                    blob &= color_reclaim(rgb_t, blob, obj.colors, bg_colors)
-                    om |= largest_blob(blob)
-            sm = None
-            if sec is not None:
-                if sec.source == "last-frame":
-                    sm = static_mask(sec, depth, hm | om, cfg)
-                else:
-                    assert sec_vis is not None
-                    region = above_table(heights, depth, cfg) & ~hm & ~om
-                    sm = grow_mask(sec_vis & ~om, region, depth, cfg.propagate) & ~om & ~hm
-        om = complete_edges(om, depth, hm)
-        if obj.colors.total and hand_colors.total:  # the sensor's dropout ring, a few px wide: object-coloured
-            rgb_t = cached.rgb(t)
-            om = fill_dropouts(om, rgb_t, depth, obj.colors, [hand_colors, bg_colors], exclude=hm)
-        om = fill_pinholes(om, cfg.max_pinhole)
-        if sm is not None:
-            sm = complete_edges(sm & ~om, depth, hm | om)
-        hid = None
-        if good is not None and om.sum() < cfg.hidden_fraction * good[2]:
-            # between grasp and release the object is in the hand by definition, wherever the hand mask is
-            held = ts.t_start is not None and ts.t_stop is not None and ts.t_start <= t <= ts.t_stop
-            hid = hidden_mask(obj, good[0], good[1], t, hm, K, cfg, held=held, depth=depth)
-        if hid is not None:  # hidden in the hand: the last visible mask moved with the object's tracked motion
-            om = hid
+        fm = masker.frame(t)
+        masks[MaskKind.OBJECT][t], masks[MaskKind.HAND][t] = fm.object, fm.hand
+        if fm.secondary is not None:
+            masks[MaskKind.SECONDARY][t] = fm.secondary
+        if fm.hidden:
             hidden.append(t)
-            masks[MaskKind.HAND][t] = hm  # the hand is in front of it
-        else:
-            masks[MaskKind.HAND][t] = hm & ~om
-            if om.sum() >= cfg.hidden_fraction * obj.mask0.sum():
-                good = (t, subsample(lift_depth(depth, K, om)[0], 5000, rng), int(om.sum()))
-        masks[MaskKind.OBJECT][t] = om
-        if sm is not None:
-            masks[MaskKind.SECONDARY][t] = sm
         frames.append(
             FrameReport(
                 frame=t,
                 hand=video.hand_src[t],
-                hand_pixels=int(hm.sum()),
+                hand_pixels=int(fm.hand.sum()),
                 hand_distance=float(obj.hand_distance[t]),
                 displacement=float(obj.displacement[t]),
-                object_pixels=int(om.sum()),
-                secondary_pixels=int(sm.sum()) if sm is not None else 0,
+                object_pixels=int(fm.object.sum()),
+                secondary_pixels=int(fm.secondary.sum()) if fm.secondary is not None else 0,
                 inliers=int(obj.inliers[t]),
-                hidden=hid is not None,
+                hidden=fm.hidden,
             )
         )
     if hidden:
         warnings.append(
-            f"frames {_ranges(hidden)}: the object is hidden in the hand; its mask there is the last visible one "
+            f"frames {frame_ranges(hidden)}: the object is hidden in the hand; its mask there is the last visible one "
             "moved with the tracked (hand-carried) motion, so it covers the hand in front of it"
         )
 
@@ -492,25 +292,3 @@ def _with_frame_cache(
         return recording.rgb(i) if c is None else c
 
     return replace(recording, load_depth=load_depth, load_rgb=load_rgb)
-
-
-def largest_blob(mask: np.ndarray) -> np.ndarray:
-    """(H, W) bool: the largest 8-connected blob of ``mask`` (empty when the mask is)."""
-    if not mask.any():
-        return mask
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    return lab == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-
-
-def _ranges(frames: list[int]) -> str:
-    """'3-7, 9' for [3, 4, 5, 6, 7, 9]."""
-    out: list[str] = []
-    start = prev = frames[0]
-    for f in [*frames[1:], None]:
-        if f is not None and f == prev + 1:
-            prev = f
-            continue
-        out.append(f"{start}" if start == prev else f"{start}-{prev}")
-        if f is not None:
-            start = prev = f
-    return ", ".join(out)

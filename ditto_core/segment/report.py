@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,7 +11,7 @@ from ditto_core.recording import MaskKind, TimeSteps
 from ditto_core.segment.hands import HandSource
 from ditto_core.segment.timing import TimingEstimate
 
-__all__ = ["FrameReport", "SegmentationReport", "SegmentationResult"]
+__all__ = ["FrameReport", "SegmentationReport", "SegmentationResult", "frame_ranges"]
 
 
 @dataclass(frozen=True)
@@ -63,3 +64,17 @@ class SegmentationResult:
     masks: dict[MaskKind, dict[int, np.ndarray]]
     time_steps: TimeSteps
     report: SegmentationReport
+
+
+def frame_ranges(frames: Sequence[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2, 5"`` (sorted first)."""
+    out: list[str] = []
+    fs = sorted(frames)
+    i = 0
+    while i < len(fs):
+        j = i
+        while j + 1 < len(fs) and fs[j + 1] == fs[j] + 1:
+            j += 1
+        out.append(str(fs[i]) if i == j else f"{fs[i]}-{fs[j]}")
+        i = j + 1
+    return ", ".join(out)

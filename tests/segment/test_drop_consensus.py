@@ -6,8 +6,9 @@ import numpy as np
 
 from ditto_core.camera import Intrinsics
 from ditto_core.segment.articulated import static_while_moving
-from ditto_core.segment.pipeline import largest_blob
+from ditto_core.segment.frame_masks import largest_blob
 from ditto_core.segment.propagate import PropagateConfig, track_step
+from ditto_core.segment.report import frame_ranges
 from ditto_core.segment.timing import estimate_time_steps
 
 from .synth import carry_profile
@@ -87,3 +88,9 @@ def test_static_while_moving_marks_the_carcass_inside_not_the_part() -> None:
     assert not flags[:, 100:].any()  # the part's pixels changed depth: not static
     # while the part rests every surface agrees with both: no evidence
     assert not static_while_moving(cand, depth_prev, depth_prev, np.eye(4), K, 0.01).any()
+
+
+def test_frame_ranges_joins_consecutive_frames() -> None:
+    assert frame_ranges([9, 3, 4, 5, 7]) == "3-5, 7, 9"
+    assert frame_ranges([2]) == "2"
+    assert frame_ranges([]) == ""
