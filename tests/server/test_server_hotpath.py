@@ -78,7 +78,9 @@ def test_the_shortcut_keeps_the_bearer_token_semantics(
     settings.api_token = "s3cret"
     ok = {"Authorization": "Bearer s3cret"}
     with TestClient(create_app(settings)) as c:
-        did = upload(c, "ours.zip", episodes.zip(episodes.ours()), path="/api/v1/demos?token=s3cret").json()["id"]
+        r = upload(c, "ours.zip", episodes.zip(episodes.ours()), path="/api/v1/demos?token=s3cret")
+        assert r.status_code == 201, r.text  # once seen failing under load without an id: say why if it recurs
+        did = r.json()["id"]
         served.clear()
         for url in (f"/api/v1/demos/{did}", f"/api/v1/demos/{did}/frames/0/thumbnail"):
             assert c.get(url, headers=ok).status_code == 200
