@@ -36,6 +36,7 @@ __all__ = [
     "grow_mask",
     "track_step",
     "split_static",
+    "rotation_degrees",
     "correspondences_3d",
     "complete_edges",
     "fill_pinholes",
@@ -66,6 +67,12 @@ class PropagateConfig:
     # a plain step's RANSAC consensus must hold this share of the correspondences, else the flow does not
     # describe one rigid motion (fingers closing over a ball drag its occluded pixels along): no step
     min_inlier_fraction: float = 0.5
+    # a plain step fitted on the correspondences of fewer than this share of the sampled pixels (the others lost
+    # their flow: the object is being covered) that turns the object by more than covered_max_rotation degrees
+    # is the flow of what covers it (fingers closing over a ball from above, fitted as a turn about a few
+    # points): no step
+    covered_fraction: float = 0.25
+    covered_max_rotation: float = 30.0
     model_points: int = 20000  # at most this many model points per object
     splat_close: int = 5  # px, closing kernel of the rendered silhouette
     depth_tolerance: float = 0.02  # m (+ 0.02 m per m^2 of depth): measured vs rendered depth
@@ -259,11 +266,30 @@ def track_step(
     n_in = int(inl.sum())
     if n_in < cfg.min_inliers or (check is None and n_in < cfg.min_inlier_fraction * A.shape[0]):
         return RigidStep(np.eye(4), n_in, False)
+    if check is None and _covered_turn(T, A.shape[0], mask_a, depth_a, cfg):
+        return RigidStep(np.eye(4), n_in, False)
     if check is not None and check[0].shape[0] >= 10:
         res = np.linalg.norm(check[0] @ T[:3, :3].T + T[:3, 3] - check[1], axis=1)
         if float(np.mean(res < 2 * cfg.ransac_threshold)) < 0.5:
             return RigidStep(np.eye(4), n_in, False)
     return RigidStep(T, n_in, True)
+
+
+def rotation_degrees(T: np.ndarray) -> float:
+    """The rotation angle of the (4, 4) rigid transform ``T``, in degrees."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def _covered_turn(T: np.ndarray, n_corr: int, mask_a: np.ndarray, depth_a: np.ndarray, cfg: PropagateConfig) -> bool:
+    """Whether the step ``T`` (4, 4) turns the object by more than ``covered_max_rotation`` degrees on the
+    correspondences (``n_corr``) of fewer than ``covered_fraction`` of the pixels of ``mask_a`` (H, W) that
+    :func:`correspondences_3d` samples (valid depth, at most ``max_points``): the object's pixels are being
+    covered, and the flow that survives is the cover's (seed-23 tennisball demo_1: 40 of 631, 69 degrees)."""
+    if rotation_degrees(T) <= cfg.covered_max_rotation:
+        return False
+    sl = box_slices(mask_a)
+    sampled = 0 if sl is None else min(int((mask_a[sl] & valid_depth(depth_a[sl])).sum()), cfg.max_points)
+    return n_corr < cfg.covered_fraction * sampled
 
 
 def split_static(
