@@ -4,7 +4,8 @@ one frame, from the tracked models, the frame's depth and the colour models.
 Per frame (:class:`FrameMasker`):
 
 1. The rendered tracked object (plus an articulated part's revealed back side, :mod:`.revealed`), re-fitted to
-   the depth image (:func:`~ditto_core.segment.track.object_mask`) outside the hand and the other segments.
+   the depth image (:func:`~ditto_core.segment.track.object_mask`) outside the hand and the other segments,
+   and never where the frame shows the surface frame 0 showed there instead of the object (static scenery).
 2. The hand/object boundary by colour and depth (:meth:`FrameMasker._hand_boundary`): hand-coloured object
    pixels are vetoed, object-coloured hand pixels on the rendered surface reclaimed, fingers in front of the
    object stay hand, and the object grows into the hand mask where it is depth-continuous.
@@ -112,6 +113,8 @@ class FrameMasker:
         # (N, 3) frame-0 normals of an articulated part's model (reveal_back_side)
         self.normals = point_normals(obj.model) if carcass is not None else np.zeros((0, 3))
         self.inside = StaticInside(obj.mask0.shape)  # pixels seen static while the part moved (the carcass's inside)
+        # frame 0's object pixels and their dropout ring: elsewhere frame 0 showed other surfaces
+        self.near0 = dilate_mask(obj.mask0, cfg.dropout_ring)
 
     def frame(self, t: int) -> FrameMasks:
         """Frame ``t``'s masks; call for t = 0, 1, ... in order."""
@@ -187,9 +190,16 @@ class FrameMasker:
         if rev_front.any():
             sil, zb = sil | rev_front, np.where(rev_front, depth, zb).astype(np.float32)
         om = object_mask(obj, t, depth, heights, hm, other, K, cfg, rendered=(sil, zb))
+        # the depth of the hand-free frame 0 at the same pixel: the same surface (static scenery)
+        with np.errstate(invalid="ignore"):
+            same = np.abs(depth - self.scene.recording.depth(0)) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth)
+        # where frame 0 showed another surface, still there, the object is not: a drifted track's rendered lower
+        # faces lie within the depth tolerance of the floor they rest on (the sponge on the tray's floor: sponge_tray
+        # held-out demo_4 frames 33-46 +300-700 px of the floor)
+        om &= ~(same & ~self.near0)
         if obj.colors.total and self.scene.hand_colors.total:
             rgb_t = self.scene.recording.rgb(t)
-            om, hm, near = self._hand_boundary(t, rgb_t, depth, heights, om, hm, sil, zb, rev_on, sec_all)
+            om, hm, near = self._hand_boundary(t, rgb_t, depth, heights, om, hm, sil, zb, rev_on, sec_all, same)
             om = self._reclaim_free(t, rgb_t, depth, heights, om, hm, near, other, carc)
         sm = None
         if sec is not None:
@@ -213,16 +223,21 @@ class FrameMasker:
         zb: np.ndarray,
         rev_on: np.ndarray,
         sec_all: np.ndarray | None,
+        same: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The object/hand boundary by colour and depth: (object, hand, near) masks, ``near`` being the
         pixels within ``cfg.reclaim_radius`` of the rendered object or its mask.
 
         ``sil``/``zb`` are the rendered object's silhouette and z-buffer (m), ``rev_on`` an articulated part's
-        revealed back side on its model, ``sec_all`` the rendered secondary's visible pixels (hand included).
+        revealed back side on its model, ``sec_all`` the rendered secondary's visible pixels (hand included),
+        ``same`` the pixels at frame 0's depth (static scenery).
         """
         obj, cfg = self.obj, self.cfg
         hand_colors = self.scene.hand_colors
         vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
+        # ... but not on the rendered surface far from the hand, where no finger can be (a dark drawer handle has
+        # the sleeve's colours: drawer_open seed-11 demo_1 lost it in every frame)
+        vetoed &= ~on_surface(sil, zb, depth, ~dilate_mask(hm, cfg.reclaim_radius), cfg.reclaim_tolerance)
         # and the other way round: object-coloured pixels inside the (dilated) hand mask that lie on the tracked
         # object's rendered surface belong to it (the gaps between the fingers)
         on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm
@@ -266,8 +281,6 @@ class FrameMasker:
         # object faces frame 0 did not show (a tilted cup's end face) swallowed by the hand mask: depth-continuous
         # with the object and not clearly hand-coloured, never the static scenery the hand covers (its depth is
         # frame 0's), the secondary's surface, or fingers in front of the object
-        with np.errstate(invalid="ignore"):
-            same = np.abs(depth - self.scene.recording.depth(0)) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth)
         keep_out = fingers | ~above_table(heights, depth, cfg) | same
         if sec_all is not None:
             keep_out |= sec_all

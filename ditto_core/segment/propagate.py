@@ -241,6 +241,7 @@ def track_step(
     check: tuple[np.ndarray, np.ndarray] | None = None,
     prefer_moving: bool = False,
     prior: np.ndarray | None = None,
+    slowing: bool = False,
 ) -> RigidStep:
     """Rigid motion of the object visible in ``mask_a`` from frame a to frame b (flow + depth + RANSAC).
 
@@ -251,7 +252,9 @@ def track_step(
     segment), follow the moving part: the manipulated object is what moves (:func:`split_static`).
     ``prior``: with ``prefer_moving``, the part's previous step ((4, 4), frame a-1 -> a) when it was moving:
     a moving part that has become a minority of the correspondences (a door turning edge-on) is still
-    followed where enough of them agree with that step (:func:`split_static`).
+    followed where enough of them agree with that step (:func:`split_static`). ``slowing``: with
+    ``prefer_moving``, the part moved in its previous step: it is still followed when it slows below the fit
+    threshold (:func:`split_static`).
     """
     A, B, mag = correspondences_3d(flow, depth_a, depth_b, mask_a, K, cfg, rng)
     if A.shape[0] < cfg.min_inliers:
@@ -259,7 +262,7 @@ def track_step(
     if check is None and mag < cfg.static_flow:
         return RigidStep(np.eye(4), int(A.shape[0]), True)  # at rest: skip the fit (and its noise)
     if prefer_moving and check is None:
-        moving = split_static(A, B, cfg, rng, prior=prior)
+        moving = split_static(A, B, cfg, rng, prior=prior, slowing=slowing)
         if moving is not None:
             return moving
     T, inl = fit_rigid(A, B, threshold=cfg.ransac_threshold, iterations=cfg.ransac_iterations, rng=rng)
@@ -299,6 +302,7 @@ def split_static(
     rng: np.random.Generator,
     *,
     prior: np.ndarray | None = None,
+    slowing: bool = False,
 ) -> RigidStep | None:
     """The moving part's rigid step when correspondences ``A -> B`` ((N, 3) metres) hold a static part too.
 
@@ -311,7 +315,9 @@ def split_static(
     part has become a minority (a door turning edge-on shows a strip, the carcass all of its inside),
     the moving part is the non-static correspondences that agree with the prior within
     ``prior_threshold`` (a constant-velocity prediction: for a hinge, the same rotation about the same
-    axis), at least ``min_inliers`` of them; its step is refitted on them (:func:`_follow_prior`).
+    axis), at least ``min_inliers`` of them; its step is refitted on them (:func:`_follow_prior`). Without a
+    prior, a part that was moving (``slowing``) and is now slower than the fit threshold is split at half of it
+    (:func:`_split_slow`; not a part starting from rest, whose first small steps hold the hand's pixels too).
     """
     n = A.shape[0]
     need = max(cfg.min_inliers, int(cfg.two_motion_fraction * n))
@@ -327,8 +333,37 @@ def split_static(
             if float(np.median(np.linalg.norm(Am @ T[:3, :3].T + T[:3, 3] - Am, axis=1))) >= cfg.ransac_threshold:
                 return RigidStep(T, int(inl.sum()), True)
     if prior is None:
-        return None
+        return _split_slow(A, B, cfg, rng, need) if slowing else None
     return _follow_prior(A[~still], B[~still], prior, cfg)
+
+
+def _split_slow(
+    A: np.ndarray, B: np.ndarray, cfg: PropagateConfig, rng: np.random.Generator, need: int
+) -> RigidStep | None:
+    """:func:`split_static` for a part moving less than the fit threshold per frame (a drawer slowing to its stop).
+
+    At a step below ``ransac_threshold`` the identity explains the moving part too, so the test above sees one
+    static object, and one rigid fit of all the correspondences lands between the two motions (drawer_open seed-11
+    demo_1: 2.7 mm for the drawer's 5.3, the carcass's 0 mm; the hand then moved 2.8 px "relative to" the drawer
+    it held and the release came 4 frames early). At half the threshold (the static part's flow and depth noise is
+    mostly below it) the moving part is the rest, fitted at that threshold, accepted when it holds ``need``
+    correspondences, moved by at least that much (median), and the step does not explain most of the static part
+    (two motions, not a slowly turning rigid object whose points near the axis barely move).
+    """
+    tight = 0.5 * cfg.ransac_threshold
+    still = np.linalg.norm(B - A, axis=1) < tight
+    if int(still.sum()) < need or int((~still).sum()) < need:
+        return None
+    T, inl = fit_rigid(A[~still], B[~still], threshold=tight, iterations=cfg.ransac_iterations, rng=rng)
+    if int(inl.sum()) < need:
+        return None
+    Am = A[~still][inl]
+    if float(np.median(np.linalg.norm(Am @ T[:3, :3].T + T[:3, 3] - Am, axis=1))) < tight:
+        return None
+    res_static = np.linalg.norm(A[still] @ T[:3, :3].T + T[:3, 3] - B[still], axis=1)
+    if float(np.mean(res_static < tight)) >= 0.5:
+        return None
+    return RigidStep(T, int(inl.sum()), True)
 
 
 def _follow_prior(A: np.ndarray, B: np.ndarray, prior: np.ndarray, cfg: PropagateConfig) -> RigidStep | None:

@@ -119,7 +119,9 @@ def pick_secondary(
     new: the moved object itself or the arm), or when it is farther than ``secondary_max_distance``
     (``secondary_max_distance_known`` for a separate frame-0 segment, e.g. a bowl poured into).
     None of them left: no secondary object (re-orienting a roll, opening a drawer). A segment that
-    was not a separate frame-0 segment becomes a static "last-frame" track appended to ``tracks``.
+    was not a separate frame-0 segment becomes a static "last-frame" track appended to ``tracks``. A frame-0
+    segment whose surface still shows frame 0's depth (``secondary_static_fraction`` of its visible frame-0
+    pixels) is static scenery: its track's poses are reset to its frame-0 pose.
     """
     n = recording.num_frames
     K = recording.intrinsics
@@ -183,8 +185,16 @@ def pick_secondary(
         if rejected:
             warnings.append(f"no secondary object: the nearest segment was {rejected[0]}")
         return SecondaryPick(None, float("nan"), "none")
-    if owner[pick] is not None:
-        return SecondaryPick(owner[pick], float(d[pick]), "auto")
+    o_pick = owner[pick]
+    if o_pick is not None:
+        # static scenery (its frame-0 surface, where the hand and the object leave it visible, still shows frame
+        # 0's depth): it did not move, whatever steps its track took from the flow of the hand and the object over
+        # it (hanoi_ring seed-23 demo_1: the peg's track 37 mm off after the ring was pushed down over it)
+        sec = tracks[o_pick]
+        seen = sec.mask0 & ~excl
+        if seen.any() and float((seen & unchanged).sum()) / float(seen.sum()) >= cfg.secondary_static_fraction:
+            sec.poses = [np.eye(4)] * n
+        return SecondaryPick(o_pick, float(d[pick]), "auto")
     # not a first-frame segment (e.g. merged with the object there): a static last-frame mask
     seg_mask = segs_l[pick]
     tr_new = make_track(seg_mask, recording.rgb(t_last), depth_l, K, "last-frame", rng, cfg)

@@ -109,7 +109,22 @@ def track_video(
             prior = None
             if touched and len(tr.poses) >= 2 and np.nan_to_num(tr.speed[-1]) > cfg.coast_min_speed:
                 prior = tr.poses[-1] @ np.linalg.inv(tr.poses[-2])  # the part's last step (constant velocity)
-            step = track_step(fl, prev_depth, depth, tr.vis, K, cfg.propagate, rng, prefer_moving=touched, prior=prior)
+            # a touched part that moved in its last step (at least half the fit threshold) may be slowing to its stop
+            slowing = (
+                touched and len(tr.speed) >= 2 and np.nan_to_num(tr.speed[-1]) >= 0.5 * cfg.propagate.ransac_threshold
+            )
+            step = track_step(
+                fl,
+                prev_depth,
+                depth,
+                tr.vis,
+                K,
+                cfg.propagate,
+                rng,
+                prefer_moving=touched,
+                prior=prior,
+                slowing=slowing,
+            )
             if step.inliers < cfg.carry_min_inliers and held(tr, prev_hand, cfg):
                 # the hand hides the object: it moves with the hand that holds it (paper: "hand occlusions")
                 last_sil = tr.sil if tr.sil is not None else tr.vis
