@@ -28,6 +28,7 @@ from ditto_core.recording import Recording, TimeSteps
 from ditto_core.segment.articulated import StaticInside, static_while_moving
 from ditto_core.segment.boundary import fill_dropouts, fingers_in_front, grow_into_hand, hand_band
 from ditto_core.segment.config import SegmentConfig
+from ditto_core.segment.hands import skin_mask
 from ditto_core.segment.propagate import (
     ColorModel,
     color_reclaim,
@@ -236,8 +237,11 @@ class FrameMasker:
         hand_colors = self.scene.hand_colors
         vetoed = color_veto(rgb_t, om, obj.colors, hand_colors)
         # ... but not on the rendered surface far from the hand, where no finger can be (a dark drawer handle has
-        # the sleeve's colours: drawer_open seed-11 demo_1 lost it in every frame)
-        vetoed &= ~on_surface(sil, zb, depth, ~dilate_mask(hm, cfg.reclaim_radius), cfg.reclaim_tolerance)
+        # the sleeve's colours: drawer_open seed-11 demo_1 lost it in every frame), unless skin-coloured (a finger
+        # the hand mask missed lies on the surface it wraps: paperroll seed-11 demo_0, +700 px of fingers)
+        far = on_surface(sil, zb, depth, ~dilate_mask(hm, cfg.reclaim_radius), cfg.reclaim_tolerance) & vetoed
+        if far.any():
+            vetoed &= ~(far & ~skin_mask(rgb_t))
         # and the other way round: object-coloured pixels inside the (dilated) hand mask that lie on the tracked
         # object's rendered surface belong to it (the gaps between the fingers)
         on_obj = visible_mask(sil, zb, depth, None, cfg.propagate) & hm

@@ -333,13 +333,11 @@ def split_static(
             if float(np.median(np.linalg.norm(Am @ T[:3, :3].T + T[:3, 3] - Am, axis=1))) >= cfg.ransac_threshold:
                 return RigidStep(T, int(inl.sum()), True)
     if prior is None:
-        return _split_slow(A, B, cfg, rng, need) if slowing else None
+        return _split_slow(A, B, cfg, need) if slowing else None
     return _follow_prior(A[~still], B[~still], prior, cfg)
 
 
-def _split_slow(
-    A: np.ndarray, B: np.ndarray, cfg: PropagateConfig, rng: np.random.Generator, need: int
-) -> RigidStep | None:
+def _split_slow(A: np.ndarray, B: np.ndarray, cfg: PropagateConfig, need: int) -> RigidStep | None:
     """:func:`split_static` for a part moving less than the fit threshold per frame (a drawer slowing to its stop).
 
     At a step below ``ransac_threshold`` the identity explains the moving part too, so the test above sees one
@@ -348,8 +346,10 @@ def _split_slow(
     it held and the release came 4 frames early). At half the threshold (the static part's flow and depth noise is
     mostly below it) the moving part is the rest, fitted at that threshold, accepted when it holds ``need``
     correspondences, moved by at least that much (median), and the step does not explain most of the static part
-    (two motions, not a slowly turning rigid object whose points near the axis barely move).
+    (two motions, not a slowly turning rigid object whose points near the axis barely move). Its RANSAC draws from
+    its own generator (``cfg.seed``): a test that finds no split leaves the tracking's random stream as it was.
     """
+    rng = np.random.default_rng(cfg.seed)
     tight = 0.5 * cfg.ransac_threshold
     still = np.linalg.norm(B - A, axis=1) < tight
     if int(still.sum()) < need or int((~still).sum()) < need:

@@ -125,10 +125,12 @@ def test_a_drifted_track_does_not_take_the_static_floor_beside_the_object() -> N
 
 def test_hand_coloured_pixels_on_the_tracked_surface_far_from_the_hand_stay_object() -> None:
     # a dark handle on the slab has the sleeve's colours: vetoed next to the hand (a finger may be there), kept on
-    # the rendered surface far from any hand (drawer_open seed-11 demo_1: the drawer's handle before the grasp)
+    # the rendered surface far from any hand (drawer_open seed-11 demo_1: the drawer's handle before the grasp);
+    # skin there is a finger the hand mask missed
     rgb, depth = _slab_frames([(10, 26), (45, 61), (45, 61)])
     rgb[:, 27:33, 14:22] = (40, 40, 60)
     rgb[1:, 27:33, 49:57] = (40, 40, 60)
+    rgb[1, 20:23, 56:61] = (222, 173, 143)  # and a finger the hand mask missed (skin-coloured): still vetoed
     sleeve = np.zeros((60, 80), bool)
     sleeve[0:10, 0:80] = True
     hand_colors = ColorModel()
@@ -144,7 +146,9 @@ def test_hand_coloured_pixels_on_the_tracked_surface_far_from_the_hand_stay_obje
     masker.frame(0)
     handle = np.zeros((60, 80), bool)
     handle[27:33, 49:57] = True
-    assert masker.frame(1).object[handle].all()
+    m1 = masker.frame(1).object
+    assert m1[handle].all()
+    assert not m1[20:23, 56:61].any()
     assert not masker.frame(2).object[handle].any()
 
 
