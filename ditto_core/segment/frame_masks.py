@@ -196,11 +196,16 @@ class FrameMasker:
             same = np.abs(depth - self.scene.recording.depth(0)) < cfg.reclaim_tolerance + 0.01 * depth_squared(depth)
         # where frame 0 showed another surface, still there, the object is not: a drifted track's rendered lower
         # faces lie within the depth tolerance of the floor they rest on (the sponge on the tray's floor: sponge_tray
-        # held-out demo_4 frames 33-46 +300-700 px of the floor)
-        om &= ~(same & ~self.near0)
-        if obj.colors.total and self.scene.hand_colors.total:
+        # held-out demo_4 frames 33-46 +300-700 px of the floor). Removed after the hand boundary, which is decided
+        # as before (removed first, 9-50 background px per frame left tennisball's hand mask at the grasp and its
+        # T = 11 point error went 0.24 -> 0.35 mm against 0.27 x 1.2 with the GT masks: the extraction's 1-px
+        # sensitivity)
+        colored = bool(obj.colors.total and self.scene.hand_colors.total)
+        if colored:
             rgb_t = self.scene.recording.rgb(t)
             om, hm, near = self._hand_boundary(t, rgb_t, depth, heights, om, hm, sil, zb, rev_on, sec_all, same)
+        om &= ~(same & ~self.near0)
+        if colored:
             om = self._reclaim_free(t, rgb_t, depth, heights, om, hm, near, other, carc)
         sm = None
         if sec is not None:
