@@ -132,6 +132,7 @@ def fingers_in_front(
     reach: int = 6,
     ratio: float = 4.0,
     reach_ratio: float = 16.0,
+    via: np.ndarray | None = None,
 ) -> np.ndarray:
     """(H, W) bool pixels of ``obj`` that are fingers: more than ``depth_margin`` m (+ 0.01 m per m^2) in front of
     the object's rendered surface (``sil``, ``zbuf``: :func:`~ditto_core.segment.propagate.render_points`) and
@@ -147,7 +148,10 @@ def fingers_in_front(
       learnt the sleeve's and the fallback mask's other colours).
 
     ``depth`` (H, W) metres (NaN/0 invalid), ``rgb`` (H, W, 3) uint8, ``obj`` / ``hand`` (H, W) bool masks of the
-    frame.
+    frame. ``via`` (H, W) bool, optional: pixels a finger's blob may cross to reach the hand, never returned (the
+    object pixels already vetoed as hand-coloured: a finger's lit centre, between its shaded sides, which are
+    left as separate strips that reach the hand mask only through it; the hand mask leaves fingers lying over a
+    small object out down to their roots).
     """
     front = in_front(sil, zbuf, depth, obj, depth_margin)
     near = dilate_mask(hand, reach)
@@ -159,7 +163,10 @@ def fingers_in_front(
         skin = np.zeros_like(far)
         skin[sl] = skin_mask(rgb[sl])
         far &= skin & ~color_veto(rgb, far, hand_colors, obj_colors, ratio)
-    return touching(close | far, near)
+    fingers = close | far
+    if via is None or not via.any():
+        return touching(fingers, near)
+    return touching(fingers | via, near) & fingers
 
 
 def grow_into_hand(

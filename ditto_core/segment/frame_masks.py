@@ -144,7 +144,7 @@ class FrameMasker:
             # between grasp and release the object is in the hand by definition, wherever the hand mask is
             ts = self.scene.time_steps
             held = ts.t_start is not None and ts.t_stop is not None and ts.t_start <= t <= ts.t_stop
-            hid = hidden_mask(obj, self.good[0], self.good[1], t, hm, K, cfg, held=held, depth=depth)
+            hid = hidden_mask(obj, self.good[0], self.good[1], t, hm, K, cfg, held=held, depth=depth, heights=heights)
         if hid is not None:  # hidden in the hand: the last visible mask moved with the object's tracked motion
             return FrameMasks(object=hid, hand=hm, secondary=sm, hidden=True)  # the hand is in front of it
         if om.sum() >= cfg.hidden_fraction * obj.mask0.sum():
@@ -277,6 +277,7 @@ class FrameMasker:
             reach=cfg.finger_margin,
             ratio=cfg.finger_color_ratio,
             reach_ratio=cfg.finger_reach_ratio,
+            via=vetoed,
         )
         om = (om & ~vetoed) | reclaim
         # vetoed pixels are hand only where they join the hand; elsewhere (hand-like colours of a wooden base next

@@ -268,6 +268,21 @@ def above_table(heights: np.ndarray, depth: np.ndarray, cfg: SegmentConfig) -> n
         return (heights > thr) & (heights < cfg.table.max_height)
 
 
+def _off_table(
+    mask: np.ndarray, sil: np.ndarray, zb: np.ndarray, depth: np.ndarray, heights: np.ndarray, cfg: SegmentConfig
+) -> np.ndarray:
+    """``mask`` (H, W) bool without its pixels on the table plane (``heights`` (H, W) m at most ``bottom_height``)
+    that the rendered surface (``sil``, ``zb``) does not lie on within ``reclaim_tolerance``: there only the tight
+    tolerance tells an object's bottom edge from the table; the 2 cm one of :func:`visible_mask` accepts the table
+    behind a lifted cube's bottom edge or under a model rendered a few px off (cleanup_box seed 23 demo_0: +500 px of
+    table on a 2 700 px cube)."""
+    with np.errstate(invalid="ignore"):
+        low = mask & ~(heights > cfg.bottom_height)
+    if not low.any():
+        return mask
+    return mask & (~low | on_surface(sil, zb, depth, low, cfg.reclaim_tolerance))
+
+
 def object_mask(
     tr: Track,
     t: int,
@@ -286,7 +301,7 @@ def object_mask(
     if t == 0:
         return tr.mask0 & ~hand
     sil, zb = rendered or render_points(tr.points_at(t), K, cfg.propagate.splat_close)
-    vis = visible_mask(sil, zb, depth, hand, cfg.propagate)
+    vis = _off_table(visible_mask(sil, zb, depth, hand, cfg.propagate), sil, zb, depth, heights, cfg)
     region = above_table(heights, depth, cfg) & ~hand
     if other is not None:
         region &= ~other
@@ -347,6 +362,7 @@ def hidden_mask(
     *,
     held: bool = False,
     depth: np.ndarray | None = None,
+    heights: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The last visible object pixels (``points_good`` (N, 3), camera frame of ``t_good``) moved to frame t.
 
@@ -356,7 +372,9 @@ def hidden_mask(
     unless ``held`` (frame t lies between grasp and release: the object is in the hand, whatever the
     hand mask covers). With ``depth`` (H, W) metres of frame t, pixels where the measured surface lies
     clearly behind the moved object (background seen where the object would be) are left out: the
-    object cannot be there, something in front of it (the fist) can.
+    object cannot be there, something in front of it (the fist) can. With ``heights`` (H, W) m above the table
+    too, pixels on the table plane (within ``bottom_height``) are left out unless the moved surface lies on them
+    within ``reclaim_tolerance`` (as in :func:`object_mask`: the table behind a lifted ball's moved outline).
     """
     if points_good.shape[0] == 0:
         return None
@@ -367,6 +385,8 @@ def hidden_mask(
             tol = cfg.propagate.depth_tolerance + 0.02 * depth_squared(depth)
             behind = depth_valid(depth) & (depth > zb + tol)
         sil = sil & ~behind
+        if heights is not None:
+            sil = _off_table(sil, sil, zb, depth, heights, cfg)
     area = float(sil.sum())
     if area == 0 or (not held and float((sil & hand).sum()) < cfg.hidden_behind_hand * area):
         return None

@@ -156,3 +156,36 @@ def test_grow_into_hand_takes_the_depth_continuous_unseen_face_not_the_fingers()
     face = _model(FACE, 2)
     assert not grow_into_hand(obj, hand, rgb, depth, blue, face, cfg)[10:40, 30:40].any()
     assert not grow_into_hand(obj, hand, rgb, depth, ColorModel(), skin, cfg).any()
+
+
+def test_fingers_in_front_reaches_the_hand_through_the_vetoed_finger_centre() -> None:
+    """A finger (cols 30-39, rows 10-45) lying on a cube 2 cm in front of it; the hand mask (rows 0-9) left it out
+    down to its root. Its lit centre (cols 32-37) was vetoed as hand-coloured already (not in ``obj``, the root rows
+    10-19 wholly); its shaded sides (cols 30-31, 38-39 from row 20) are strips more than ``reach`` px from the hand
+    mask: they are fingers only through the centre (``via``), which itself is never returned."""
+    rgb = np.zeros((60, 80, 3), np.uint8)
+    rgb[:] = TABLE
+    rgb[10:50, 10:70] = BALL
+    sil = np.zeros((60, 80), bool)
+    sil[10:50, 10:70] = True
+    zbuf = np.where(sil, 0.70, np.inf).astype(np.float32)
+    depth = np.full((60, 80), 0.9, np.float32)
+    depth[10:50, 10:70] = 0.70
+    rgb[10:45, 30:40] = SKIN
+    depth[10:45, 30:40] = 0.68
+    hand = np.zeros((60, 80), bool)
+    hand[0:10, 25:45] = True
+    vetoed = np.zeros_like(hand)
+    vetoed[10:45, 32:38] = True
+    vetoed[10:20, 30:40] = True
+    obj = sil & ~hand & ~vetoed
+    ball, skin = _model(BALL, 0), _model(SKIN, 1)
+    sides = np.zeros_like(hand)
+    sides[20:45, 30:32] = sides[20:45, 38:40] = True
+    assert not fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin)[sides].any()  # without: cube
+    got = fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin, via=vetoed)
+    assert got[sides].all() and not (got & vetoed).any() and not (got & ~obj).any()
+    assert not got[:, :30].any() and not got[:, 40:].any()  # the cube stays
+    # a vetoed patch that does not reach the hand mask connects nothing
+    apart = vetoed & (np.arange(60)[:, None] >= 20)
+    assert not fingers_in_front(sil, zbuf, depth, rgb, obj, hand, ball, skin, via=apart)[sides].any()
