@@ -248,7 +248,10 @@ class StepTracker:
             free_space=max(s1.free_space, s2.free_space),
         )
         direct = res.estimate
-        if isinstance(direct, str) or not sub.weak or (direct[1].weak and sub.inlier_ratio > direct[1].inlier_ratio):
+        # a disputed direct estimate (its refinement rejected: flow and images disagree) is no better evidence
+        # than a weak one: a weak sub-chain may replace it on the same terms
+        doubted = isinstance(direct, str) or direct[1].weak or res.disputed
+        if isinstance(direct, str) or not sub.weak or (doubted and sub.inlier_ratio > direct[1].inlier_ratio):
             return dataclasses.replace(kept, estimate=(M2 @ M1, sub))
         return kept
 
