@@ -206,7 +206,7 @@ class FrameMasker:
             om, hm, near = self._hand_boundary(t, rgb_t, depth, heights, om, hm, sil, zb, rev_on, sec_all, same)
         om &= ~(same & ~self.near0)
         if colored:
-            om = self._reclaim_free(t, rgb_t, depth, heights, om, hm, near, other, carc)
+            om = self._reclaim_free(t, rgb_t, depth, heights, om, hm, near, other, carc, same)
         sm = None
         if sec is not None:
             if sec.source == "last-frame":
@@ -308,11 +308,13 @@ class FrameMasker:
         near: np.ndarray,
         other: np.ndarray | None,
         carc: np.ndarray | None,
+        same: np.ndarray,
     ) -> np.ndarray:
         """Object-coloured pixels next to the mask that the depth re-fit left out, an articulated part's revealed
         inside, and a lost object re-acquired after the release: the object mask.
 
-        ``other`` is the other segments' visible pixels (secondary, carcass), ``carc`` the carcass's.
+        ``other`` is the other segments' visible pixels (secondary, carcass), ``carc`` the carcass's, ``same``
+        the pixels at frame 0's depth (static scenery).
         """
         obj, sec, carcass, cfg, K = self.obj, self.sec, self.carcass, self.cfg, self.K
         hand_colors, ts = self.scene.hand_colors, self.scene.time_steps
@@ -366,14 +368,53 @@ class FrameMasker:
             om |= touching(rev, dilate_mask(om, cfg.dropout_ring))
         lost = self.good is not None and om.sum() < cfg.hidden_fraction * self.good[2]
         if lost and ts.t_stop is not None and t > ts.t_stop:
-            # lost after the release (a dropped ball fell out of where its track let go): the largest blob clearly
-            # of the object's colours rather than the hand's and the frame-0 background's
-            with np.errstate(invalid="ignore"):
-                cand = valid_depth(depth) & (heights > cfg.bottom_height) & ~hm & ~om
-            blob = color_reclaim(rgb_t, cand, obj.colors, hand_colors)
-            blob &= color_reclaim(rgb_t, blob, obj.colors, self.scene.background_colors)
-            om |= largest_blob(blob)
+            om = reacquire(
+                om,
+                rgb_t,
+                depth,
+                heights,
+                hm,
+                same & ~self.near0,
+                obj.colors,
+                hand_colors,
+                self.scene.background_colors,
+                cfg,
+            )
         return om
+
+
+def reacquire(
+    om: np.ndarray,
+    rgb: np.ndarray,
+    depth: np.ndarray,
+    heights: np.ndarray,
+    hm: np.ndarray,
+    static: np.ndarray,
+    colors: ColorModel,
+    hand_colors: ColorModel,
+    background_colors: ColorModel,
+    cfg: SegmentConfig,
+) -> np.ndarray:
+    """A lost object re-acquired after the release: the new object mask (H, W) bool.
+
+    A dropped object falls out of where its track let go (a ball off the fist, a cube into a box), so what the
+    track still renders there, next to the hand that let go, is fingers: the blobs of ``om`` that touch the hand
+    mask ``hm`` are dropped. The object is the largest blob clearly of its ``colors`` rather than the hand's and
+    the frame-0 background's, off the ``static`` scenery (pixels at frame 0's depth away from the frame-0
+    object), grown over the new surface it lies on (not static, above the table, not clearly hand-coloured):
+    a cube whose faces share the table's and the hand's colours shows only a corner of clear colour.
+    ``depth`` (H, W) m, ``heights`` (H, W) m above the table, ``rgb`` (H, W, 3) uint8.
+    """
+    om = om & ~touching(om, hm)
+    with np.errstate(invalid="ignore"):
+        cand = valid_depth(depth) & (heights > cfg.bottom_height) & ~hm & ~om & ~static
+    blob = color_reclaim(rgb, cand, colors, hand_colors)
+    blob &= color_reclaim(rgb, blob, colors, background_colors)
+    seed = largest_blob(blob)
+    if not seed.any():
+        return om
+    region = cand & ~color_veto(rgb, cand, colors, hand_colors)
+    return om | seed | touching(region, seed)
 
 
 def largest_blob(mask: np.ndarray) -> np.ndarray:
