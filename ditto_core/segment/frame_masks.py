@@ -374,7 +374,9 @@ class FrameMasker:
                 depth,
                 heights,
                 hm,
-                same & ~self.near0,
+                same,
+                self.near0,
+                other,
                 obj.colors,
                 hand_colors,
                 self.scene.background_colors,
@@ -389,7 +391,9 @@ def reacquire(
     depth: np.ndarray,
     heights: np.ndarray,
     hm: np.ndarray,
-    static: np.ndarray,
+    same: np.ndarray,
+    near0: np.ndarray,
+    other: np.ndarray | None,
     colors: ColorModel,
     hand_colors: ColorModel,
     background_colors: ColorModel,
@@ -407,13 +411,14 @@ def reacquire(
     """
     om = om & ~touching(om, hm)
     with np.errstate(invalid="ignore"):
-        cand = valid_depth(depth) & (heights > cfg.bottom_height) & ~hm & ~om & ~static
+        cand = valid_depth(depth) & (heights > cfg.bottom_height) & ~hm & ~om & ~(same & ~near0)
     blob = color_reclaim(rgb, cand, colors, hand_colors)
     blob &= color_reclaim(rgb, blob, colors, background_colors)
     seed = largest_blob(blob)
     if not seed.any():
         return om
-    region = cand & ~color_veto(rgb, cand, colors, hand_colors)
+    region = cand & ~same if other is None else cand & ~same & ~other
+    region &= ~color_veto(rgb, region, colors, hand_colors)
     return om | seed | touching(region, seed)
 
 

@@ -39,8 +39,20 @@ def test_a_dropped_cube_is_reacquired_and_the_fingers_are_not_it() -> None:
     static = np.zeros((h, w), bool)
     static[20:31, 60:76] = True  # a larger red patch of the scenery at frame 0's depth
     rgb[static], heights[static] = RED, 0.05
+    none = np.zeros((h, w), bool)  # static: at frame 0's depth, away from the frame-0 object (none here)
     out = reacquire(
-        om, rgb, depth, heights, hand, static, _model(RED, BROWN, WHITE), _model(BLUE), _model(BROWN), SegmentConfig()
+        om,
+        rgb,
+        depth,
+        heights,
+        hand,
+        static,
+        none,
+        None,
+        _model(RED, BROWN, WHITE),
+        _model(BLUE),
+        _model(BROWN),
+        SegmentConfig(),
     )
     assert not (out & om).any()  # the fingers left
     assert not (out & static).any()  # the larger red blob of the static scenery is not picked
@@ -57,8 +69,10 @@ def test_nothing_clearly_of_the_objects_colour_leaves_only_the_fingers_out() -> 
     om = np.zeros((h, w), bool)
     om[10:12, 5:15] = True  # touches the hand
     om[30:35, 30:35] = True  # does not: kept
-    static = np.zeros((h, w), bool)
-    out = reacquire(om, rgb, depth, heights, hand, static, _model(RED), _model(BLUE), _model(BROWN), SegmentConfig())
+    none = np.zeros((h, w), bool)
+    out = reacquire(
+        om, rgb, depth, heights, hand, none, none, None, _model(RED), _model(BLUE), _model(BROWN), SegmentConfig()
+    )
     expected = np.zeros((h, w), bool)
     expected[30:35, 30:35] = True
     np.testing.assert_array_equal(out, expected)
