@@ -404,9 +404,10 @@ def reacquire(
     A dropped object falls out of where its track let go (a ball off the fist, a cube into a box), so what the
     track still renders there, next to the hand that let go, is fingers: the blobs of ``om`` that touch the hand
     mask ``hm`` are dropped. The object is the largest blob clearly of its ``colors`` rather than the hand's and
-    the frame-0 background's, off the ``static`` scenery (pixels at frame 0's depth away from the frame-0
-    object), grown over the new surface it lies on (not static, above the table, not clearly hand-coloured):
-    a cube whose faces share the table's and the hand's colours shows only a corner of clear colour.
+    the frame-0 background's, off the static scenery (``same``: at frame 0's depth, away from the frame-0
+    object ``near0``), grown over the new surface it joins (not at frame 0's depth, above the table, off the
+    hand mask and the other segments' visible pixels ``other``, not clearly hand-coloured): a cube whose faces
+    share the table's and the hand's colours shows only a corner of clear colour (cleanup_box held-out demo_2).
     ``depth`` (H, W) m, ``heights`` (H, W) m above the table, ``rgb`` (H, W, 3) uint8.
     """
     om = om & ~touching(om, hm)

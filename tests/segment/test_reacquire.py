@@ -39,6 +39,9 @@ def test_a_dropped_cube_is_reacquired_and_the_fingers_are_not_it() -> None:
     static = np.zeros((h, w), bool)
     static[20:31, 60:76] = True  # a larger red patch of the scenery at frame 0's depth
     rgb[static], heights[static] = RED, 0.05
+    sec = np.zeros((h, w), bool)
+    sec[35:51, 46:52] = True  # the box's wall next to the cube, table-brown, new surface: another segment's
+    heights[sec] = 0.03
     none = np.zeros((h, w), bool)  # static: at frame 0's depth, away from the frame-0 object (none here)
     out = reacquire(
         om,
@@ -48,7 +51,7 @@ def test_a_dropped_cube_is_reacquired_and_the_fingers_are_not_it() -> None:
         hand,
         static,
         none,
-        None,
+        sec,
         _model(RED, BROWN, WHITE),
         _model(BLUE),
         _model(BROWN),
