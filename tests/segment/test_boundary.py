@@ -79,10 +79,9 @@ def test_fill_dropouts_takes_the_object_side_of_the_ring() -> None:
     assert (full == mask).all()
 
 
-def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object() -> None:
-    """A cube (rows 10-50, cols 10-70) rendered at 0.70 m; a finger 2 cm in front of it from the hand mask (rows
-    0-9) down to row 44; a ball-coloured patch in front (the lagging track) touching the hand; a skin-coloured
-    bump in front that does not reach the hand; a dark, not skin-coloured surface in front reaching the hand."""
+def _cube_scene() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A ball-coloured cube (rows 10-50, cols 10-70) on the table, rendered and seen at 0.70 m, the table at
+    0.9 m: (rgb (60, 80, 3), silhouette, z-buffer (m), depth (m))."""
     rgb = np.zeros((60, 80, 3), np.uint8)
     rgb[:] = TABLE
     rgb[10:50, 10:70] = BALL
@@ -91,6 +90,14 @@ def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object()
     zbuf = np.where(sil, 0.70, np.inf).astype(np.float32)
     depth = np.full((60, 80), 0.9, np.float32)
     depth[10:50, 10:70] = 0.70
+    return rgb, sil, zbuf, depth
+
+
+def test_fingers_in_front_takes_whole_fingers_reaching_the_hand_not_the_object() -> None:
+    """A cube (rows 10-50, cols 10-70) rendered at 0.70 m; a finger 2 cm in front of it from the hand mask (rows
+    0-9) down to row 44; a ball-coloured patch in front (the lagging track) touching the hand; a skin-coloured
+    bump in front that does not reach the hand; a dark, not skin-coloured surface in front reaching the hand."""
+    rgb, sil, zbuf, depth = _cube_scene()
     rgb[0:45, 30:36] = SKIN
     depth[0:45, 30:36] = 0.68  # the finger
     depth[10:30, 50:60] = 0.68  # the ball itself in front of its (lagging) render, touching the hand mask
@@ -163,14 +170,7 @@ def test_fingers_in_front_reaches_the_hand_through_the_vetoed_finger_centre() ->
     down to its root. Its lit centre (cols 32-37) was vetoed as hand-coloured already (not in ``obj``, the root rows
     10-19 wholly); its shaded sides (cols 30-31, 38-39 from row 20) are strips more than ``reach`` px from the hand
     mask: they are fingers only through the centre (``via``), which itself is never returned."""
-    rgb = np.zeros((60, 80, 3), np.uint8)
-    rgb[:] = TABLE
-    rgb[10:50, 10:70] = BALL
-    sil = np.zeros((60, 80), bool)
-    sil[10:50, 10:70] = True
-    zbuf = np.where(sil, 0.70, np.inf).astype(np.float32)
-    depth = np.full((60, 80), 0.9, np.float32)
-    depth[10:50, 10:70] = 0.70
+    rgb, sil, zbuf, depth = _cube_scene()
     rgb[10:45, 30:40] = SKIN
     depth[10:45, 30:40] = 0.68
     hand = np.zeros((60, 80), bool)
