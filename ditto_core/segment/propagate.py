@@ -23,6 +23,7 @@ import numpy as np
 
 from ditto_core.camera import Intrinsics, lift_pixels, mask_bounds, project_points, valid_depth
 from ditto_core.errors import InvalidConfig
+from ditto_core.rigid import rotation_angle
 from ditto_core.segment.colors import ColorModel, color_reclaim, color_veto
 from ditto_core.segment.frame_arrays import box_slices, depth_squared, depth_valid, freeze_depth
 
@@ -36,7 +37,6 @@ __all__ = [
     "grow_mask",
     "track_step",
     "split_static",
-    "rotation_degrees",
     "correspondences_3d",
     "complete_edges",
     "fill_pinholes",
@@ -278,17 +278,12 @@ def track_step(
     return RigidStep(T, n_in, True)
 
 
-def rotation_degrees(T: np.ndarray) -> float:
-    """The rotation angle of the (4, 4) rigid transform ``T``, in degrees."""
-    return float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))))
-
-
 def _covered_turn(T: np.ndarray, n_corr: int, mask_a: np.ndarray, depth_a: np.ndarray, cfg: PropagateConfig) -> bool:
     """Whether the step ``T`` (4, 4) turns the object by more than ``covered_max_rotation`` degrees on the
     correspondences (``n_corr``) of fewer than ``covered_fraction`` of the pixels of ``mask_a`` (H, W) that
     :func:`correspondences_3d` samples (valid depth, at most ``max_points``): the object's pixels are being
     covered, and the flow that survives is the cover's (seed-23 tennisball demo_1: 40 of 631, 69 degrees)."""
-    if rotation_degrees(T) <= cfg.covered_max_rotation:
+    if np.degrees(rotation_angle(T)) <= cfg.covered_max_rotation:
         return False
     sl = box_slices(mask_a)
     sampled = 0 if sl is None else min(int((mask_a[sl] & valid_depth(depth_a[sl])).sum()), cfg.max_points)

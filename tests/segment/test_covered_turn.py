@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from ditto_core.camera import Intrinsics
-from ditto_core.segment.propagate import PropagateConfig, rotation_degrees, track_step
+from ditto_core.rigid import rotation_angle
+from ditto_core.segment.propagate import PropagateConfig, track_step
 
 K = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 
@@ -42,7 +43,7 @@ def test_a_turn_fitted_on_the_few_pixels_left_uncovered_is_no_step() -> None:
     assert not track_step(flow, da, db, mask, K, cfg, rng).ok
     # without the rule the cover's turn would have been taken
     loose = track_step(flow, da, db, mask, K, PropagateConfig(covered_fraction=0.0), rng)
-    assert loose.ok and abs(rotation_degrees(loose.T) - 40.0) < 1.0
+    assert loose.ok and abs(_degrees(loose.T) - 40.0) < 1.0
 
 
 def test_a_turn_with_its_pixels_in_view_and_a_small_turn_when_covered_are_followed() -> None:
@@ -50,14 +51,11 @@ def test_a_turn_with_its_pixels_in_view_and_a_small_turn_when_covered_are_follow
     rng = np.random.default_rng(0)
     flow, da, _db, mask = _turn(40.0, kept_rows=0)
     step = track_step(flow, da, da, mask, K, cfg, rng)  # every pixel keeps its correspondence
-    assert step.ok and abs(rotation_degrees(step.T) - 40.0) < 1.0
+    assert step.ok and abs(_degrees(step.T) - 40.0) < 1.0
     flow, da, db, mask = _turn(10.0, kept_rows=3)  # few correspondences, but a plausible turn
     step = track_step(flow, da, db, mask, K, cfg, rng)
-    assert step.ok and abs(rotation_degrees(step.T) - 10.0) < 1.0
+    assert step.ok and abs(_degrees(step.T) - 10.0) < 1.0
 
 
-def test_rotation_degrees() -> None:
-    T = np.eye(4)
-    a = np.radians(25.0)
-    T[:3, :3] = [[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]
-    assert abs(rotation_degrees(T) - 25.0) < 1e-9 and rotation_degrees(np.eye(4)) == 0.0
+def _degrees(T: np.ndarray) -> float:
+    return float(np.degrees(rotation_angle(T)))
